@@ -1,0 +1,42 @@
+within ;
+model Floor "One storey of a shear building with an MR damper (thesis Eqs. 3-70 to 3-79)"
+  // Storey (relative to the ground)
+  parameter Real m = 6000 "Floor mass [kg]";
+  parameter Real k = 1.6e6 "Stiffness of the storey below [N/m]";
+  parameter Real c = 7200 "Damping of the storey below [N s/m]";
+  parameter Real k_above = 0 "Stiffness of the storey above [N/m]";
+  parameter Real c_above = 0 "Damping of the storey above [N s/m]";
+  // MR damper, Eqs. 3-78 and 3-79
+  parameter Real k0 = 1.8e5 "Damper stiffness [N/m]";
+  parameter Real c0 = 7000 "Damper viscous coefficient [N s/m]";
+  parameter Real alpha0 = -30.86 "Damper hysteretic force scale [N]";
+  parameter Real h0 = 1 "Damper force per unit command [N/V]";
+  parameter Real c1 = 53 "Command-dependent viscous coefficient [N s/(m V)]";
+  parameter Real k1 = -340 "Command-dependent stiffness [N/(m V)]";
+  parameter Real beta = 0.08 "Hysteresis velocity scale [s/m]";
+  parameter Real rho0 = 0.43 "Hysteresis offset";
+  parameter Real rho1 = 0.54 "Command-dependent hysteresis offset [1/V]";
+  parameter Integer damper_mode = 2 "0 none, 1 passive (u = 0), 2 semi-active";
+  // Interconnection and excitation
+  input Real x_below(start = 0) "Displacement of the floor below [m]";
+  input Real v_below(start = 0) "Velocity of the floor below [m/s]";
+  input Real x_above(start = 0) "Displacement of the floor above [m]";
+  input Real v_above(start = 0) "Velocity of the floor above [m/s]";
+  input Real f_above(start = 0) "Damper force of the floor above [N]";
+  input Real ag(start = 0) "Ground acceleration [m/s2]";
+  input Real u(start = 0) "Damper command [V]";
+  output Real x(start = 0) "Displacement relative to the ground [m]";
+  output Real v(start = 0) "Velocity relative to the ground [m/s]";
+  output Real f "Damper force [N]";
+  output Real drift "Inter-storey drift x - x_below [m]";
+protected
+  Real ueff "Effective damper command [V]";
+  Real S "Hysteretic variable";
+equation
+  der(x) = v;
+  m * der(v) = -k * (x - x_below) - c * (v - v_below) + k_above * (x_above - x) + c_above * (v_above - v) - m * ag - f + f_above;
+  ueff = if damper_mode == 2 then u else 0;
+  S = tanh(beta * v + (rho0 + rho1 * ueff) * sign(x));
+  f = if damper_mode == 0 then 0 else c0 * v + k0 * x + alpha0 * S + h0 * ueff + c1 * ueff * v + k1 * ueff * x;
+  drift = x - x_below;
+end Floor;

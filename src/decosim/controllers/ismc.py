@@ -1,0 +1,193 @@
+r"""Integral sliding-mode control with a linear LMI part (thesis ch. 3, Eqs. 3-3 … 3-12).
+
+.. math::
+
+    u_i = k_i x_i + u_i^{ISM},\qquad
+    \sigma_i = G_i\Big[x_i - x_i(t_0) - \int_{t_0}^{t}(A_i x_i + B_i u_i^{LMI})\,d\tau\Big],\qquad
+    u_i^{ISM} = -\mu_i \frac{\sigma_i}{\lVert\sigma_i\rVert + \beta_i}
+
+(Eq. 3-5, 3-11 and the boundary-layer form after Eq. 3-26), with
+``G_i = B_i^+`` (the choice after Eq. 3-17 that makes ``||Psi_i|| = 1``).
+
+The controller is a sampled-data unit: at each communication point it reads
+its own subsystem's state, outputs ``u`` for the coming step (held by the
+plant), and advances the integral with the rectangle rule, which is exact for
+the zero-order-held ``u`` and first order in the state.
+
+Sampled-data boundary layer. Inside the layer the discrete sliding dynamics
+are ``sigma_{k+1} ≈ (1 - h mu / beta) sigma_k + h d_k`` (``G B = I``), stable only
+if ``h mu / beta < 2``. The thesis's ``beta = 0.2`` is a continuous-time value;
+with a ``mu`` that really bounds the El Centro disturbance (tens of kN) it
+would chatter at ``1 ms``. :func:`IsmcParameters.check` warns about that, and
+``beta = "auto"`` in a system file chooses ``beta = h mu`` (the steady layer
+then holds ``||sigma|| = beta d / (mu - d) <= beta`` whenever ``mu >= 2 d``).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from decosim.errors import ConfigError
+from decosim.units import PythonUnit
+
+__all__ = ["IsmcController", "IsmcParameters", "mu_from_bounds"]
+
+
+@dataclass(frozen=True)
+class IsmcParameters:
+    """Everything an ISMC unit needs (frozen; build once per design).
+
+    Attributes
+    ----------
+    A, B : ndarray
+        Nominal subsystem model (n x n, n x m) used in the integral of Eq. 3-5.
+    k : ndarray
+        Linear gain (m x n), ``u_lin = k x`` (Eq. 3-29; from Algorithm 3-2 or given).
+    mu0 : float
+        Constant part of the switching gain [units of u].
+    mu_x : float
+        State-proportional part: ``mu = mu0 + mu_x ||x||`` (the Lipschitz terms of Eq. 3-12).
+    beta : float
+        Boundary-layer constant (> 0).
+    G : ndarray, optional
+        Sliding-surface matrix; default ``B^+`` (``G B`` must be invertible).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    k: np.ndarray
+    mu0: float
+    beta: float
+    mu_x: float = 0.0
+    G: np.ndarray | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        A = np.atleast_2d(np.asarray(self.A, float))
+        B = np.asarray(self.B, float).reshape(A.shape[0], -1)
+        k = np.asarray(self.k, float).reshape(B.shape[1], A.shape[0])
+        G = np.linalg.pinv(B) if self.G is None else np.asarray(self.G, float).reshape(B.shape[1], -1)
+        GB = G @ B
+        if np.linalg.matrix_rank(GB) < GB.shape[0]:
+            raise ConfigError("ISMC: G B is singular; the sliding surface of Eq. 3-5 needs it invertible")
+        if not self.beta > 0:
+            raise ConfigError(f"ISMC: boundary layer beta must be positive, got {self.beta}")
+        if self.mu0 < 0 or self.mu_x < 0:
+            raise ConfigError("ISMC: mu must be non-negative")
+        for name, val in (("A", A), ("B", B), ("k", k), ("G", G)):
+            object.__setattr__(self, name, val)
+
+    def check(self, step: float, where: str = "ISMC") -> None:
+        """Warn when the boundary layer is too thin for the sampling (``h mu / beta >= 2``)."""
+        ratio = step * self.mu0 / self.beta
+        if ratio >= 2.0:
+            warnings.warn(
+                f"{where}: h*mu/beta = {ratio:.3g} >= 2: the sampled sliding loop will chatter "
+                f"(use beta >= {step * self.mu0:.3g}, or beta = 'auto')",
+                stacklevel=2,
+            )
+
+
+def mu_from_bounds(
+    B: np.ndarray,
+    E: np.ndarray | None = None,
+    *,
+    d_bar: float = 0.0,
+    matched_bar: float = 0.0,
+    kappa: float = 0.0,
+    gamma: float = 0.0,
+    eta: float = 0.0,
+    beta_z: float = 0.0,
+    K_max: float = 0.0,
+    safety: float = 2.0,
+) -> tuple[float, float]:
+    r"""Switching gain from Eq. 3-12, extended by the non-vanishing disturbance.
+
+    Eq. 3-12 (with ``G = B^+``, so ``(G B)^{-1} G = B^+``):
+    ``mu > ||B^+|| beta_Z + kappa ||x|| + gamma ||B^+ E|| ||x|| + eta ||x||``.
+    Assumption A6 (``||d|| <= gamma ||x||``) does not hold for an earthquake,
+    so the bound ``||B^+ E|| d_bar`` of a disturbance that does not vanish
+    with the state, plus any other matched bound ``matched_bar`` (e.g. the
+    MR-damper hysteresis force), is added to the constant part. A fault
+    ``K <= K_max < 1`` scales the switching action by ``1 - K`` (assumption A7),
+    and ``safety >= 2`` keeps ``||sigma|| <= beta`` in the boundary layer.
+
+    Returns
+    -------
+    mu0, mu_x : float
+        ``mu = mu0 + mu_x ||x||``.
+    """
+    if not 0.0 <= K_max < 1.0:
+        raise ConfigError(f"ISMC: K_max must be in [0, 1) (assumption A7), got {K_max}")
+    Bp = np.linalg.pinv(np.asarray(B, float))
+    n_bp = float(np.linalg.norm(Bp, 2))
+    n_bpe = float(np.linalg.norm(Bp @ np.asarray(E, float), 2)) if E is not None else 0.0
+    mu0 = n_bp * beta_z + n_bpe * d_bar + matched_bar
+    mu_x = kappa + gamma * n_bpe + eta
+    scale = safety / (1.0 - K_max)
+    return mu0 * scale, mu_x * scale
+
+
+class IsmcController(PythonUnit):
+    """ISMC + linear state feedback for one subsystem (Algorithm 3-2, steps 1-4).
+
+    Inputs are the subsystem's states (names given, e.g. ``("x", "v")``);
+    outputs ``u`` (or ``u1 … um``), the sliding variable ``sigma`` (or
+    ``sigma1 …``) and the parts ``u_lin``, ``u_ism`` for analysis. Every output
+    depends directly on the inputs (feedthrough).
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    params : IsmcParameters
+        Model, gains and switching parameters.
+    states : sequence of str
+        Input names, one per state, in the order of ``params.A``.
+    """
+
+    def __init__(self, name: str, params: IsmcParameters, states: tuple[str, ...]) -> None:
+        n, m = params.B.shape
+        if len(states) != n:
+            raise ConfigError(f"{name}: {len(states)} state inputs given for a {n}-state model")
+        self.params = params
+        self.inputs = tuple(states)
+        sfx = [""] if m == 1 else [str(i + 1) for i in range(m)]
+        self.outputs = tuple(
+            f"{base}{s}" for base in ("u", "sigma", "u_lin", "u_ism") for s in sfx
+        )
+        self.feedthrough = {y: self.inputs for y in self.outputs}
+        self._m = m
+        self._GA = params.G @ params.A
+        self._GB = params.G @ params.B
+        super().__init__(name)
+
+    def initialize(self, t0: float, t_stop: float) -> None:
+        """Restart: integral zero, ``x(t0)`` latched at the first step."""
+        self._integral = np.zeros(self._m)  # G * int(A x + B u_lin): kept in sigma space
+        self._gx0: np.ndarray | None = None
+        super().initialize(t0, t_stop)
+
+    def _parts(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p = self.params
+        u_lin = p.k @ x
+        gx = p.G @ x
+        gx0 = gx if self._gx0 is None else self._gx0
+        sigma = gx - gx0 - self._integral
+        mu = p.mu0 + (p.mu_x * float(np.linalg.norm(x)) if p.mu_x else 0.0)
+        u_ism = -mu * sigma / (float(np.linalg.norm(sigma)) + p.beta)
+        return u_lin, sigma, u_ism
+
+    def output(self, t: float, u: np.ndarray) -> np.ndarray:
+        """``[u, sigma, u_lin, u_ism]`` for the state ``u`` (this unit's inputs)."""
+        u_lin, sigma, u_ism = self._parts(u)
+        return np.concatenate([u_lin + u_ism, sigma, u_lin, u_ism])
+
+    def update(self, t: float, h: float, u: np.ndarray) -> None:
+        """Advance ``G ∫ (A x + B u_lin)`` over the step (rectangle rule)."""
+        if self._gx0 is None:
+            self._gx0 = self.params.G @ u
+        u_lin = self.params.k @ u
+        self._integral = self._integral + h * (self._GA @ u + self._GB @ u_lin)

@@ -1,0 +1,54 @@
+"""Actuator faults as manipulators of a connected input (thesis Eq. 3-1, section 2.7.3.2).
+
+A fault acts between the controller output and the plant input: the master
+gathers the connected value ``u`` and the manipulator returns what the plant
+receives. The FMUs are never edited (libcosim's manipulator idea).
+
+- ``step``: loss of effectiveness ``f = -K u`` on ``[start, stop)``; the plant
+  receives ``(1 - K) u`` (``K = 0.7``: 70 % fault, ``K = 1``: failure).
+- ``stuck``: the input keeps the value it had at ``start``.
+- ``noise``: uniform random values in ``[low, high]`` replace the input (the
+  friction limit-cycle case of section 2.7.3.2 uses [0, 8000] over 10-12 s).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from decosim.system import FaultSpec
+
+__all__ = ["Manipulator", "make_manipulator"]
+
+
+class Manipulator:
+    """Callable ``(t, value) -> value`` for one input, with a per-run ``reset``."""
+
+    def __init__(self, spec: FaultSpec) -> None:
+        self.spec = spec
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous run (stuck value, random stream)."""
+        self._held: float | None = None
+        self._rng = np.random.default_rng(self.spec.seed)
+
+    def active(self, t: float) -> bool:
+        """True while the fault acts."""
+        return self.spec.start <= t + 1e-12 and t < self.spec.stop - 1e-12
+
+    def __call__(self, t: float, value: float) -> float:
+        s = self.spec
+        if not self.active(t):
+            return value
+        if s.kind == "step":
+            return (1.0 - s.K) * value
+        if s.kind == "stuck":
+            if self._held is None:
+                self._held = value
+            return self._held
+        return float(self._rng.uniform(s.low, s.high))
+
+
+def make_manipulator(spec: FaultSpec) -> Manipulator:
+    """Build the manipulator of a fault."""
+    return Manipulator(spec)

@@ -1,0 +1,233 @@
+"""An FMI 2.0 Co-Simulation FMU as a :class:`~decosim.units.Unit`, through fmpy.
+
+Every FMI call goes through fmpy's checked call path (``FMU2Slave.fmi2*``
+raise :class:`fmpy.fmi1.FMICallException` for a status worse than warning); this
+module turns those into :class:`~decosim.errors.FmuError` naming the instance,
+the call and the time. Value references and value buffers are ctypes arrays
+built once at :meth:`FmuUnit.bind`, so a step costs one ``fmi2SetReal``, one
+``fmi2DoStep`` and one ``fmi2GetReal``.
+"""
+
+from __future__ import annotations
+
+import atexit
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fmpy import extract
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+
+from decosim.errors import ConfigError, FmuError
+from decosim.units import Unit
+
+__all__ = ["FmuUnit"]
+
+_EXTRACTED: dict[tuple[str, float], str] = {}
+
+
+def _extract_once(path: Path) -> str:
+    key = (str(path.resolve()), path.stat().st_mtime)
+    if key not in _EXTRACTED:
+        _EXTRACTED[key] = extract(str(path))
+    return _EXTRACTED[key]
+
+
+@atexit.register
+def _cleanup() -> None:  # pragma: no cover - process exit
+    for folder in _EXTRACTED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+class FmuUnit(Unit):
+    """One instance of an FMI 2.0 CS FMU.
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    path : path-like
+        The ``.fmu`` file.
+    parameters : mapping, optional
+        Start values by variable name (parameters or ``initial="exact"``
+        variables such as state start values), applied before initialization.
+    where : str
+        Where the FMU was named (``"system.toml: components.floor1"``), for errors.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        path: str | Path,
+        parameters: Mapping[str, Any] | None = None,
+        where: str = "",
+    ) -> None:
+        from decosim.fmus.inspect import read_fmu
+
+        self.name = name
+        self.path = Path(path)
+        self.where = where or name
+        md = read_fmu(self.path, self.where)
+        self.model_description = md
+        self._vars = {v.name: v for v in md.modelVariables}
+        real_in = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+        real_out = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+        self.inputs = tuple(v.name for v in real_in)
+        self.outputs = tuple(v.name for v in real_out)
+        deps: dict[str, tuple[str, ...]] = {}
+        listed = {u.variable.name: u for u in md.outputs}
+        for v in real_out:
+            u = listed.get(v.name)
+            if u is None or u.dependencies is None:
+                deps[v.name] = self.inputs  # FMI 2.0: no attribute = depends on all inputs
+            else:
+                deps[v.name] = tuple(d.name for d in u.dependencies if d.causality == "input")
+        self.feedthrough = deps
+        self.parameters: dict[str, Any] = {}
+        self.set_parameters(parameters or {})
+        self._fmu: FMU2Slave | None = None
+        self._initialized = False
+        self._out_vr = (fmi2ValueReference * len(real_out))(*[v.valueReference for v in real_out])
+        self._out_val = (fmi2Real * len(real_out))()
+        self._out_np = np.ctypeslib.as_array(self._out_val)
+        self.bind(self.inputs)
+
+    # -- configuration -------------------------------------------------------------
+    def set_parameters(self, values: Mapping[str, Any]) -> None:
+        """Check and store start values; they are applied at the next :meth:`initialize`."""
+        for key, value in values.items():
+            var = self._vars.get(key)
+            if var is None:
+                raise ConfigError(
+                    f"{self.where}: parameter {key!r} is not a variable of {self.path.name} "
+                    f"(parameters: {', '.join(self.parameter_names())})"
+                )
+            settable = var.causality in ("parameter", "input") or var.initial in ("exact", "approx")
+            if var.variability == "constant" or not settable:
+                raise ConfigError(
+                    f"{self.where}: variable {key!r} of {self.path.name} cannot be given a start "
+                    f"value (causality {var.causality}, variability {var.variability})"
+                )
+            if var.type == "Real":
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            elif var.type == "Integer":
+                ok = isinstance(value, int) and not isinstance(value, bool)
+            elif var.type == "Boolean":
+                ok = isinstance(value, bool)
+            else:
+                ok = isinstance(value, str)
+            if not ok:
+                raise ConfigError(
+                    f"{self.where}: parameter {key!r} of {self.path.name} expects a "
+                    f"{var.type}, got {value!r}"
+                )
+            self.parameters[key] = value
+
+    def parameter_names(self) -> list[str]:
+        """Names of the FMU's parameters."""
+        return [v.name for v in self._vars.values() if v.causality == "parameter"]
+
+    def bind(self, inputs: Sequence[str]) -> None:
+        """Build the value-reference and value arrays of the connected inputs."""
+        unknown = [n for n in inputs if n not in self.inputs]
+        if unknown:
+            raise ConfigError(f"{self.where}: {unknown} are not Real inputs of {self.path.name}")
+        self._bound = tuple(inputs)
+        n = len(inputs)
+        self._in_n = n
+        self._in_vr = (fmi2ValueReference * n)(*[self._vars[k].valueReference for k in inputs])
+        self._in_val = (fmi2Real * n)()
+        self._in_np = np.ctypeslib.as_array(self._in_val) if n else np.zeros(0)
+
+    # -- lifecycle -----------------------------------------------------------------
+    def _call(self, what: str, func, *args) -> Any:  # noqa: ANN001
+        try:
+            return func(*args)
+        except FMICallException as exc:
+            raise FmuError(f"{self.where}: {exc}") from exc
+
+    def _instantiate(self) -> None:
+        md = self.model_description
+        unzipdir = _extract_once(self.path)
+        try:
+            fmu = FMU2Slave(
+                guid=md.guid,
+                unzipDirectory=unzipdir,
+                modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName=self.name,
+            )
+            fmu.instantiate()
+        except Exception as exc:  # fmpy raises plain Exception / OSError here
+            raise FmuError(f"{self.where}: cannot load or instantiate {self.path}: {exc}") from exc
+        self._fmu = fmu
+
+    def initialize(self, t0: float, t_stop: float) -> None:
+        """(Re)initialise: reset if already run, apply start values, init mode."""
+        if self._fmu is None:
+            self._instantiate()
+        elif self._initialized:
+            self._call("reset", self._fmu.reset)
+        fmu = self._fmu
+        assert fmu is not None
+        self._call("setupExperiment", fmu.setupExperiment, None, t0, t_stop)
+        for key, value in self.parameters.items():
+            var = self._vars[key]
+            setter = {
+                "Real": fmu.setReal,
+                "Integer": fmu.setInteger,
+                "Boolean": fmu.setBoolean,
+                "String": fmu.setString,
+            }[var.type]
+            self._call(f"set {key}", setter, [var.valueReference], [value])
+        self._call("enterInitializationMode", fmu.enterInitializationMode)
+        self._call("exitInitializationMode", fmu.exitInitializationMode)
+        self._initialized = True
+        self._set = fmu.fmi2SetReal
+        self._get = fmu.fmi2GetReal
+        self._step = fmu.fmi2DoStep
+        self._comp = fmu.component
+
+    def set_inputs(self, values: np.ndarray) -> None:
+        """One ``fmi2SetReal`` of the bound inputs."""
+        if self._in_n:
+            self._in_np[:] = values
+            try:
+                self._set(self._comp, self._in_vr, self._in_n, self._in_val)
+            except FMICallException as exc:
+                raise FmuError(f"{self.where}: {exc}") from exc
+
+    def get_outputs(self) -> np.ndarray:
+        """One ``fmi2GetReal`` of all Real outputs (a view; copy to keep)."""
+        try:
+            self._get(self._comp, self._out_vr, len(self._out_np), self._out_val)
+        except FMICallException as exc:
+            raise FmuError(f"{self.where}: {exc}") from exc
+        return self._out_np
+
+    def do_step(self, t: float, h: float) -> None:
+        """One ``fmi2DoStep``."""
+        try:
+            self._step(self._comp, t, h, 1)
+        except FMICallException as exc:
+            raise FmuError(f"{self.where}: doStep at t = {t:.6g} s failed: {exc}") from exc
+
+    def get_real(self, names: Sequence[str]) -> np.ndarray:
+        """Read any Real variables by name (slow path, for tests and tools)."""
+        assert self._fmu is not None
+        return np.array(self._fmu.getReal([self._vars[n].valueReference for n in names]))
+
+    def terminate(self) -> None:
+        """Terminate and free the instance."""
+        if self._fmu is not None:
+            fmu, self._fmu = self._fmu, None
+            try:
+                if self._initialized:
+                    fmu.terminate()
+            except FMICallException:
+                pass
+            finally:
+                fmu.freeInstance()
+            self._initialized = False

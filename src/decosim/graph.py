@@ -1,0 +1,205 @@
+"""Connection graph: checks every connection, finds the evaluation order.
+
+Given the runtime units and the connections of a :class:`~decosim.system.SystemSpec`,
+:func:`build_graph` checks names, causality and that no input is connected twice,
+then orders the output signals topologically over the direct-feedthrough
+dependencies (an output depends on the inputs its unit declares in
+``feedthrough``, each input on the output connected to it). A cycle there is an
+algebraic loop and is reported with the signals on it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from decosim.errors import AlgebraicLoopError, ConfigError
+from decosim.system import ConnectionSpec
+from decosim.units import Unit
+
+__all__ = ["Graph", "build_graph"]
+
+
+@dataclass(frozen=True)
+class Graph:
+    """The checked wiring, as index arrays into one value buffer.
+
+    Attributes
+    ----------
+    units : tuple of Unit
+        Enabled units, in system order.
+    out_slices : dict of str to slice
+        Where each unit's outputs live in the buffer.
+    in_slices : dict of str to slice
+        Where each unit's connected inputs live (order of ``bound[name]``).
+    bound : dict of str to tuple of str
+        The connected input names of each unit.
+    src_index : dict of str to ndarray
+        For each unit, buffer indices of the sources of its connected inputs.
+    factor, offset : dict of str to ndarray or None
+        Linear transformation per connected input (``None`` when identity).
+    visits : tuple of str
+        Resolution order at a communication point: unit names, a unit may
+        appear more than once (set inputs + get outputs at each visit).
+    slots : dict of str to int
+        Buffer index of every signal ``inst.var`` (outputs and connected inputs).
+    size : int
+        Buffer length.
+    """
+
+    units: tuple[Unit, ...]
+    out_slices: Mapping[str, slice]
+    in_slices: Mapping[str, slice]
+    bound: Mapping[str, tuple[str, ...]]
+    src_index: Mapping[str, np.ndarray]
+    factor: Mapping[str, np.ndarray | None]
+    offset: Mapping[str, np.ndarray | None]
+    visits: tuple[str, ...]
+    slots: Mapping[str, int]
+    size: int
+
+
+def _describe(unit: Unit, var: str, want: str) -> str:
+    if want == "output" and var in unit.inputs:
+        return f"{unit.name}.{var} is an input, not an output"
+    if want == "input" and var in unit.outputs:
+        return f"{unit.name}.{var} is an output, not an input"
+    names = unit.outputs if want == "output" else unit.inputs
+    return f"{unit.name} has no {want} {var!r} ({want}s: {', '.join(names) or 'none'})"
+
+
+def build_graph(
+    units: Sequence[Unit],
+    connections: Sequence[ConnectionSpec],
+    disabled: Sequence[str] = (),
+) -> Graph:
+    """Check the connections and compute the buffer layout and visit order.
+
+    Parameters
+    ----------
+    units : sequence of Unit
+        All units of the system (disabled ones included, so connections to
+        them can be checked).
+    connections : sequence of ConnectionSpec
+        The wiring.
+    disabled : sequence of str
+        Units that do not run in this case; their outputs read as 0.
+
+    Raises
+    ------
+    ConfigError
+        Unknown component or variable, wrong causality, input connected twice.
+    AlgebraicLoopError
+        A cycle among direct-feedthrough signals.
+    """
+    by_name = {u.name: u for u in units}
+    off = set(disabled)
+    # -- check connections --------------------------------------------------------
+    into: dict[tuple[str, str], ConnectionSpec] = {}
+    for c in connections:
+        si, sv = c.src_parts
+        di, dv = c.dst_parts
+        for inst, field_ in ((si, "from"), (di, "to")):
+            if inst not in by_name:
+                raise ConfigError(
+                    f"{c.where}.{field_}: unknown component {inst!r} "
+                    f"(components: {', '.join(by_name)})"
+                )
+        if sv not in by_name[si].outputs:
+            raise ConfigError(f"{c.where}.from: {_describe(by_name[si], sv, 'output')}")
+        if dv not in by_name[di].inputs:
+            raise ConfigError(f"{c.where}.to: {_describe(by_name[di], dv, 'input')}")
+        key = (di, dv)
+        if key in into:
+            raise ConfigError(
+                f"{c.where}.to: input {c.dst} is already connected by {into[key].where} "
+                f"(from {into[key].src}); an input takes one connection"
+            )
+        into[key] = c
+
+    active = [u for u in units if u.name not in off]
+    # -- buffer layout: all outputs (disabled too, they stay 0), then connected inputs
+    slots: dict[str, int] = {}
+    out_slices: dict[str, slice] = {}
+    pos = 0
+    for u in units:
+        out_slices[u.name] = slice(pos, pos + len(u.outputs))
+        for k, var in enumerate(u.outputs):
+            slots[f"{u.name}.{var}"] = pos + k
+        pos += len(u.outputs)
+    in_slices: dict[str, slice] = {}
+    bound: dict[str, tuple[str, ...]] = {}
+    src_index: dict[str, np.ndarray] = {}
+    factor: dict[str, np.ndarray | None] = {}
+    offset: dict[str, np.ndarray | None] = {}
+    for u in active:
+        names = tuple(v for v in u.inputs if (u.name, v) in into)
+        bound[u.name] = names
+        in_slices[u.name] = slice(pos, pos + len(names))
+        conns = [into[u.name, v] for v in names]
+        for k, var in enumerate(names):
+            slots[f"{u.name}.{var}"] = pos + k
+        src_index[u.name] = np.array([slots[c.src] for c in conns], dtype=np.intp)
+        fac = np.array([c.factor for c in conns])
+        ofs = np.array([c.offset for c in conns])
+        factor[u.name] = None if np.all(fac == 1.0) else fac
+        offset[u.name] = None if np.all(ofs == 0.0) else ofs
+        pos += len(names)
+
+    # -- topological order of output signals over feedthrough -----------------------
+    nodes = [(u.name, y) for u in active for y in u.outputs]
+    deps: dict[tuple[str, str], set[tuple[str, str]]] = {n: set() for n in nodes}
+    for u in active:
+        for y in u.outputs:
+            for x in u.feedthrough.get(y, ()):
+                c = into.get((u.name, x))
+                if c is not None and c.src_parts[0] not in off:
+                    deps[u.name, y].add(c.src_parts)
+    order_of = {u.name: i for i, u in enumerate(active)}
+    done: set[tuple[str, str]] = set()
+    visits: list[str] = []
+    remaining = list(nodes)
+    while remaining:
+        ready = [n for n in remaining if deps[n] <= done]
+        if not ready:
+            raise AlgebraicLoopError(
+                "algebraic loop among direct-feedthrough signals: " + _cycle(remaining, deps)
+            )
+        # visit whole units: take the first ready unit (system order) and all its ready outputs
+        first = min(ready, key=lambda n: order_of[n[0]])[0]
+        batch = [n for n in ready if n[0] == first]
+        if not visits or visits[-1] != first:
+            visits.append(first)
+        done.update(batch)
+        remaining = [n for n in remaining if n not in done]
+    return Graph(
+        units=tuple(active),
+        out_slices=out_slices,
+        in_slices=in_slices,
+        bound=bound,
+        src_index=src_index,
+        factor=factor,
+        offset=offset,
+        visits=tuple(visits),
+        slots=slots,
+        size=pos,
+    )
+
+
+def _cycle(remaining: list[tuple[str, str]], deps: Mapping) -> str:
+    """Find and format one cycle among ``remaining`` nodes."""
+    rem = set(remaining)
+    start = remaining[0]
+    path = [start]
+    seen = {start: 0}
+    node = start
+    while True:
+        nxt = next(iter(d for d in deps[node] if d in rem))
+        if nxt in seen:
+            cyc = path[seen[nxt] :] + [nxt]
+            return " -> ".join(f"{a}.{b}" for a, b in reversed(cyc))
+        seen[nxt] = len(path)
+        path.append(nxt)
+        node = nxt

@@ -1,0 +1,187 @@
+"""Linear model of a Co-Simulation FMU at an operating point, from the FMU itself.
+
+FMI 2.0 Co-Simulation gives no access to derivatives, so the model is obtained
+from the FMU's own step map: every state start value (``initial="exact"``
+variables) and every input is perturbed by ``±delta`` around the operating
+point, the FMU is reset, initialised and stepped once over a short ``h``
+(central differences). That gives the discrete map
+``[x(h); y(0)] = [[Phi, Gamma], [C, D]] [x0; u]``; the continuous ``(A, B)``
+follow exactly from ``[[A, B], [0, 0]] = logm([[Phi, Gamma], [0, I]]) / h``
+(the FMU's internal integrator error, O((|A| h)^5) for RK4, is far below the
+finite-difference error at the default ``h``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from decosim.errors import ConfigError, FmuError
+
+__all__ = ["LinearModel", "linearize_fmu", "state_names"]
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """``x' = A x + B u``, ``y = C x + D u`` around an operating point.
+
+    Attributes
+    ----------
+    A, B, C, D : ndarray
+        The matrices; columns/rows follow ``states``, ``inputs``, ``outputs``.
+    states, inputs, outputs : tuple of str
+        Variable names.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+
+    def columns(self, names: Sequence[str]) -> np.ndarray:
+        """The columns of ``B`` of the named inputs."""
+        return self.B[:, [self.inputs.index(n) for n in names]]
+
+
+def state_names(md: Any) -> tuple[str, ...]:
+    """States of an FMU: the variables its ModelStructure/Derivatives point to."""
+    states = []
+    for unk in md.derivatives:
+        der = unk.variable
+        if der.derivative is None:
+            continue
+        states.append(der.derivative.name)
+    return tuple(states)
+
+
+def linearize_fmu(
+    path: str | Path,
+    *,
+    states: Sequence[str] | None = None,
+    inputs: Sequence[str] | None = None,
+    outputs: Sequence[str] = (),
+    parameters: Mapping[str, Any] | None = None,
+    operating_point: Mapping[str, float] | None = None,
+    h: float = 1e-4,
+    delta: float = 1e-6,
+) -> LinearModel:
+    """Linearise an FMI 2.0 CS FMU by central differences of its step map.
+
+    Parameters
+    ----------
+    path : path-like
+        The FMU.
+    states : sequence of str, optional
+        State variables (settable start values). Default: from ModelStructure/Derivatives.
+    inputs : sequence of str, optional
+        Inputs to differentiate against. Default: all Real inputs.
+    outputs : sequence of str
+        Outputs for ``C``, ``D``.
+    parameters : mapping, optional
+        Parameter values to use.
+    operating_point : mapping, optional
+        Values of states and inputs at the operating point (default 0).
+    h : float
+        Step over which the step map is taken [s].
+    delta : float
+        Perturbation (scaled by ``1 + |value|``).
+
+    Returns
+    -------
+    LinearModel
+    """
+    from decosim.fmu_unit import _extract_once
+    from decosim.fmus.inspect import read_fmu
+
+    path = Path(path)
+    md = read_fmu(path, "linearize")
+    by_name = {v.name: v for v in md.modelVariables}
+    states = tuple(states) if states is not None else state_names(md)
+    if not states:
+        raise ConfigError(f"{path}: no states given and none declared in ModelStructure/Derivatives")
+    if inputs is None:
+        inputs = tuple(v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real")
+    inputs = tuple(inputs)
+    outputs = tuple(outputs)
+    for n in (*states, *inputs, *outputs, *(parameters or {})):
+        if n not in by_name:
+            raise ConfigError(f"{path}: linearize: no variable {n!r}")
+    op = dict(operating_point or {})
+    x0 = np.array([op.get(s, by_name[s].start or 0.0) for s in states], dtype=float)
+    u0 = np.array([op.get(i, by_name[i].start or 0.0) for i in inputs], dtype=float)
+
+    fmu = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=_extract_once(path),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="linearize",
+    )
+    vr = {n: by_name[n].valueReference for n in by_name}
+    try:
+        fmu.instantiate()
+        first = True
+
+        def trial(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            nonlocal first
+            if not first:
+                fmu.reset()
+            first = False
+            fmu.setupExperiment(startTime=0.0)
+            for key, value in (parameters or {}).items():
+                var = by_name[key]
+                if var.type == "Integer":
+                    fmu.setInteger([var.valueReference], [int(value)])
+                elif var.type == "Boolean":
+                    fmu.setBoolean([var.valueReference], [bool(value)])
+                else:
+                    fmu.setReal([var.valueReference], [float(value)])
+            fmu.setReal([vr[s] for s in states], list(x))
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            if inputs:
+                fmu.setReal([vr[i] for i in inputs], list(u))
+            y = np.array(fmu.getReal([vr[o] for o in outputs])) if outputs else np.zeros(0)
+            fmu.doStep(0.0, h)
+            return np.array(fmu.getReal([vr[s] for s in states])), y
+
+        n, m, p = len(states), len(inputs), len(outputs)
+        phi = np.zeros((n, n + m))
+        cd = np.zeros((p, n + m))
+        z0 = np.concatenate([x0, u0])
+        for j in range(n + m):
+            d = delta * (1.0 + abs(z0[j]))
+            zp, zm = z0.copy(), z0.copy()
+            zp[j] += d
+            zm[j] -= d
+            xp, yp = trial(zp[:n], zp[n:])
+            xm, ym = trial(zm[:n], zm[n:])
+            phi[:, j] = (xp - xm) / (2 * d)
+            cd[:, j] = (yp - ym) / (2 * d)
+    except FMICallException as exc:
+        raise FmuError(f"{path}: linearize: {exc}") from exc
+    finally:
+        try:
+            fmu.terminate()
+        except FMICallException:
+            pass
+        fmu.freeInstance()
+    aug = np.zeros((n + m, n + m))
+    aug[:n] = phi
+    aug[n:, n:] = np.eye(m)
+    gen = np.real(sla.logm(aug)) / h
+    A, B = gen[:n, :n], gen[:n, n:]
+    C, D = cd[:, :n], cd[:, n:]
+    # round-off below the finite-difference resolution is zero
+    for M in (A, B, C, D):
+        M[np.abs(M) < 1e-9 * max(1.0, np.abs(M).max(initial=0.0))] = 0.0
+    return LinearModel(A, B, C, D, states, inputs, outputs)

@@ -1,0 +1,244 @@
+"""The master algorithm: steps units on an exact time grid and moves the signals.
+
+Each communication step ``k`` (time ``t_k = t0 + k*h``, integer ``k``, no drift):
+
+1. *Resolve* the signals at ``t_k``: visit units in the order of
+   :attr:`~decosim.graph.Graph.visits` (topological over direct feedthrough);
+   a visit gathers the unit's connected inputs from the value buffer (with the
+   connection's factor/offset and any fault manipulator), sets them and reads
+   the outputs back into the buffer.
+2. *Record* the selected signals (one row per communication point).
+3. *Step* every unit from ``t_k`` to ``t_k + h``: all with the inputs of ``t_k``
+   (``"jacobi"``), or one after another in visit order, each seeing the outputs
+   already advanced by the ones before it (``"gauss-seidel"``).
+
+A failure part-way raises :class:`~decosim.errors.SimulationError` whose
+``partial`` is the :class:`~decosim.results.RunResult` up to the last completed
+step, so a caller can write what was computed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from decosim.errors import ConfigError, DecosimError, SimulationError
+from decosim.faults import Manipulator, make_manipulator
+from decosim.graph import Graph, build_graph
+from decosim.results import RunResult
+from decosim.system import CaseSpec, ConnectionSpec, FaultSpec
+from decosim.units import Unit
+
+__all__ = ["Master", "ProgressHook"]
+
+#: ``hook(steps_done, steps_total)``, called about 200 times per run.
+ProgressHook = Callable[[int, int], None]
+
+
+class Master:
+    """Co-simulation master over a fixed set of units and connections.
+
+    Parameters
+    ----------
+    units : sequence of Unit
+        FMUs and Python units, in system order.
+    connections : sequence of ConnectionSpec
+        The wiring (checked on every :meth:`run` for the case's enabled units).
+    step : float
+        Communication step [s].
+    scheme : {"gauss-seidel", "jacobi"}
+        Stepping order.
+    record : sequence of str, optional
+        Signals to record (``inst.var``; outputs or connected inputs). Default:
+        every output and connected input.
+    """
+
+    def __init__(
+        self,
+        units: Sequence[Unit],
+        connections: Sequence[ConnectionSpec],
+        step: float,
+        scheme: str = "gauss-seidel",
+        record: Sequence[str] | None = None,
+    ) -> None:
+        if not step > 0:
+            raise ConfigError(f"step must be positive, got {step}")
+        if scheme not in ("gauss-seidel", "jacobi"):
+            raise ConfigError(f"scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
+        self.units = tuple(units)
+        self.connections = tuple(connections)
+        self.step = float(step)
+        self.scheme = scheme
+        self.record = None if record is None else tuple(record)
+        # check the full wiring once, with every unit enabled
+        self.graph = build_graph(self.units, self.connections)
+
+    def _record_index(self, graph: Graph) -> tuple[list[str], np.ndarray]:
+        if self.record is None:
+            names = list(graph.slots)
+        else:
+            names = list(self.record)
+            missing = [n for n in names if n not in self.graph.slots]
+            if missing:
+                raise ConfigError(
+                    f"record: {missing} are neither outputs nor connected inputs "
+                    f"(known: {', '.join(list(self.graph.slots)[:20])} ...)"
+                )
+        idx = [graph.slots.get(n, -1) for n in names]
+        return names, np.array(idx, dtype=np.intp)
+
+    def run(
+        self,
+        stop: float,
+        case: CaseSpec | None = None,
+        faults: Sequence[FaultSpec] = (),
+        t0: float = 0.0,
+        progress: ProgressHook | None = None,
+    ) -> RunResult:
+        """Simulate from ``t0`` to ``stop``.
+
+        Parameters
+        ----------
+        stop : float
+            End time; must be a whole number of steps after ``t0``.
+        case : CaseSpec, optional
+            Disabled components and faults of this run (parameters are applied
+            by the caller before).
+        faults : sequence of FaultSpec
+            Extra faults (e.g. the system-wide ones).
+        progress : callable, optional
+            ``progress(done, total)``.
+
+        Raises
+        ------
+        SimulationError
+            If a unit fails; ``partial`` holds the recorded rows so far.
+        """
+        h = self.step
+        n_steps = round((stop - t0) / h)
+        if n_steps < 1 or abs(n_steps * h - (stop - t0)) > 1e-9 * max(1.0, abs(stop)):
+            raise ConfigError(f"stop time {stop} is not a whole number of steps {h} after {t0}")
+        case = case or CaseSpec("nominal")
+        graph = build_graph(self.units, self.connections, case.disable)
+        names, rec_idx = self._record_index(graph)
+        all_faults = tuple(faults) + tuple(case.faults)
+        manips: dict[str, list[tuple[int, Manipulator]]] = {}
+        for f in all_faults:
+            if f.target not in graph.slots or f.target.split(".")[0] not in graph.in_slices:
+                raise ConfigError(f"{f.where}.target: {f.target} is not a connected input of an enabled component")
+            slot = graph.slots[f.target]
+            if slot < graph.in_slices[f.target.split(".")[0]].start:
+                raise ConfigError(f"{f.where}.target: {f.target} is an output; faults act on inputs")
+            manips.setdefault(f.target.split(".")[0], []).append((slot, make_manipulator(f)))
+
+        buf = np.zeros(graph.size)
+        rec = np.full((n_steps + 1, len(names)), np.nan)
+        rec_ok = rec_idx >= 0
+        rec_src = rec_idx[rec_ok]
+        # per-unit closures of the hot path
+        plans = {}
+        for u in graph.units:
+            plans[u.name] = (
+                u,
+                graph.in_slices[u.name],
+                graph.src_index[u.name],
+                graph.factor[u.name],
+                graph.offset[u.name],
+                graph.out_slices[u.name],
+                manips.get(u.name, ()),
+                u.has_feedthrough and len(graph.bound[u.name]) > 0,
+            )
+        visits = [plans[name] for name in graph.visits]
+        step_order = [plans[u.name] for u in graph.units]
+        if self.scheme == "gauss-seidel":
+            # step in the order units are first visited (data flows forward)
+            first = list(dict.fromkeys(graph.visits))
+            step_order = [plans[name] for name in first]
+
+        def gather(plan, t: float) -> None:
+            _, isl, src, fac, ofs, _, mans, _ = plan
+            vals = buf[src]
+            if fac is not None:
+                vals = vals * fac
+            if ofs is not None:
+                vals = vals + ofs
+            buf[isl] = vals
+            for slot, m in mans:
+                buf[slot] = m(t, buf[slot])
+
+        k = 0
+        t = t0
+        chunk = max(1, n_steps // 200)
+        try:
+            for u in graph.units:
+                u.bind(graph.bound[u.name])
+                u.initialize(t0, stop)
+            for _, m in (x for lst in manips.values() for x in lst):
+                m.reset()
+            jacobi = self.scheme == "jacobi"
+            while True:
+                t = t0 + k * h
+                # 1. resolve signals at t_k
+                for plan in visits:
+                    u, isl, _, _, _, osl, _, ft = plan
+                    if ft:
+                        gather(plan, t)
+                        u.set_inputs(buf[isl])
+                    buf[osl] = u.get_outputs()
+                # 2. record
+                if rec_ok.all():
+                    rec[k] = buf[rec_idx]
+                else:
+                    rec[k, rec_ok] = buf[rec_src]
+                if k == n_steps:
+                    break
+                # 3. step
+                if jacobi:
+                    for plan in step_order:
+                        u, isl, _, _, _, _, _, ft = plan
+                        if not ft:
+                            gather(plan, t)
+                            u.set_inputs(buf[isl])
+                    for plan in step_order:
+                        plan[0].do_step(t, h)
+                else:
+                    for plan in step_order:
+                        u, isl, _, _, _, osl, _, _ = plan
+                        gather(plan, t)
+                        u.set_inputs(buf[isl])
+                        u.do_step(t, h)
+                        buf[osl] = u.get_outputs()
+                k += 1
+                if progress is not None and k % chunk == 0:
+                    progress(k, n_steps)
+        except (DecosimError, ArithmeticError, ValueError) as exc:
+            partial = RunResult(
+                time=t0 + np.arange(k + 1) * h,
+                values=rec[: k + 1],
+                names=tuple(names),
+                case=case.name,
+                completed=False,
+                message=f"failed at t = {t:.6g} s (step {k}): {exc}",
+            )
+            raise SimulationError(f"case {case.name!r}: {partial.message}", partial) from exc
+        if progress is not None:
+            progress(n_steps, n_steps)
+        return RunResult(
+            time=t0 + np.arange(n_steps + 1) * h,
+            values=rec,
+            names=tuple(names),
+            case=case.name,
+            completed=True,
+        )
+
+    def terminate(self) -> None:
+        """Terminate every unit (always call, e.g. in ``finally``)."""
+        for u in self.units:
+            u.terminate()
+
+    def __enter__(self) -> Master:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.terminate()

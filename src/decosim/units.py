@@ -1,0 +1,125 @@
+"""The one interface the master steps: FMUs and Python units alike.
+
+A unit has named real inputs and outputs. The master binds the inputs that are
+connected (:meth:`Unit.bind`), then for every communication step calls
+``set_inputs`` / ``get_outputs`` / ``do_step`` with contiguous float arrays, so the
+per-step path does no name lookups.
+
+Direct feedthrough is declared per output (``feedthrough[output] = inputs``); the
+master orders units so that an output is read only after the inputs it depends
+on have been set at the same time instant (libcosim's slave contract, with
+Gauss-Seidel support).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["PythonUnit", "Unit"]
+
+
+class Unit(ABC):
+    """A steppable component with named real inputs and outputs.
+
+    Attributes
+    ----------
+    name : str
+        Instance name, unique in the system.
+    inputs, outputs : tuple of str
+        Variable names.
+    feedthrough : dict of str to tuple of str
+        For each output, the inputs it depends on directly at the same instant.
+    """
+
+    name: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    feedthrough: Mapping[str, tuple[str, ...]]
+
+    def bind(self, inputs: Sequence[str]) -> None:  # noqa: B027 - optional hook
+        """Fix which inputs ``set_inputs`` will receive, in that order."""
+        self._bound = tuple(inputs)
+
+    @abstractmethod
+    def initialize(self, t0: float, t_stop: float) -> None:
+        """Prepare for a run from ``t0`` (start values, initialization mode)."""
+
+    @abstractmethod
+    def set_inputs(self, values: np.ndarray) -> None:
+        """Set the bound inputs (order of :meth:`bind`)."""
+
+    @abstractmethod
+    def get_outputs(self) -> np.ndarray:
+        """Return all outputs (order of ``outputs``) at the current time."""
+
+    @abstractmethod
+    def do_step(self, t: float, h: float) -> None:
+        """Advance from ``t`` to ``t + h`` with the inputs held."""
+
+    def terminate(self) -> None:  # noqa: B027 - optional hook
+        """Release resources; called once, also after a failure."""
+
+    @property
+    def has_feedthrough(self) -> bool:
+        """True if any output depends directly on an input."""
+        return any(self.feedthrough.values())
+
+
+class PythonUnit(Unit):
+    """Base for units written in Python (controllers, observers, signal sources).
+
+    Subclasses set ``inputs``, ``outputs`` and ``feedthrough`` and implement
+    :meth:`initialize`, :meth:`output` and :meth:`update`. Input values arrive
+    as a float array in ``self.u`` ordered like ``inputs`` (unconnected inputs
+    keep their default value 0).
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.u = np.zeros(len(self.inputs))
+        self._pos = np.arange(len(self.inputs))
+        self.y = np.zeros(len(self.outputs))
+        self.t = 0.0
+
+    def bind(self, inputs: Sequence[str]) -> None:
+        """Map bound input names to positions in ``self.u``."""
+        index = {n: i for i, n in enumerate(self.inputs)}
+        self._pos = np.array([index[n] for n in inputs], dtype=int)
+        self._contiguous = len(self._pos) == len(self.inputs) and bool(
+            np.all(self._pos == np.arange(len(self.inputs)))
+        )
+
+    def set_inputs(self, values: np.ndarray) -> None:
+        """Store the bound inputs and recompute the outputs (feedthrough)."""
+        if getattr(self, "_contiguous", False):
+            self.u[:] = values
+        else:
+            self.u[self._pos] = values
+        self.y = self.output(self.t, self.u)
+
+    def get_outputs(self) -> np.ndarray:
+        """Outputs at the current time."""
+        return self.y
+
+    def do_step(self, t: float, h: float) -> None:
+        """Advance the internal state, then recompute the outputs at ``t + h``."""
+        self.update(t, h, self.u)
+        self.t = t + h
+        self.y = self.output(self.t, self.u)
+
+    def initialize(self, t0: float, t_stop: float) -> None:
+        """Reset the time; subclasses reset their state and call this."""
+        self.t = t0
+        self.u[:] = 0.0
+        self.y = self.output(t0, self.u)
+
+    @abstractmethod
+    def output(self, t: float, u: np.ndarray) -> np.ndarray:
+        """Outputs at time ``t`` for inputs ``u`` (no state change)."""
+
+    @abstractmethod
+    def update(self, t: float, h: float, u: np.ndarray) -> None:
+        """Advance the internal state over ``[t, t + h]`` with inputs ``u``."""
