@@ -18,6 +18,7 @@ from decosim.design.output_feedback import (
     alg_5_3,
     alg_5_4,
     controllable_part,
+    design_generator,
     generator_coefficients,
     generator_interconnection,
     generator_subsystems,
@@ -213,3 +214,16 @@ def test_lmi_blocks_are_symmetric_cvxpy_expressions():
     pr = sof_lmi(s2.A, s2.B, s2.C, T, 1.89, bound_norms=True, name="2")
     assert len(pr.constraints) == 5
     assert all(isinstance(c, cp.constraints.PSD) for c in pr.constraints)
+
+
+def test_design_generator_documented_choice():
+    r1, r2 = design_generator()
+    a22 = generator_coefficients()["a22"]
+    assert r2.gains["K"].item() == pytest.approx(K2_PRINTED, rel=0.012)
+    assert r1.gains["K"].shape == (1, 2) and r1.gains["K"][0, 0] == 0
+    eig1 = r1.closed_loop_eigs
+    assert np.min(np.abs(eig1)) < 1e-12 and np.min(np.abs(eig1 - a22)) < 1e-9
+    assert np.max(r1.info["reduced"].closed_loop_eigs.real) < 0
+    full = r1.info["full_loop_eigs"]
+    assert np.min(np.abs(full)) < 1e-9  # the structural rotor-angle mode
+    assert np.sort(full.real)[-2] < 0  # every other mode of the 6-state loop is stable

@@ -45,6 +45,7 @@ typedef struct {
     double y[FW_DIM(MODEL_NY)];
     double dx[FW_DIM(MODEL_NX)];
     double u[FW_DIM(MODEL_NU)];
+    double du[FW_DIM(MODEL_NU)]; /* first input derivatives (canInterpolateInputs) */
     double p[FW_DIM(MODEL_NP)];
     double max_step;
 } fw_data_t;
@@ -61,6 +62,7 @@ typedef struct {
     double w[MODEL_SZ_W];
     double k[4][FW_DIM(MODEL_NX)];
     double xt[FW_DIM(MODEL_NX)];
+    double ut[FW_DIM(MODEL_NU)]; /* inputs at an RK4 stage: u + du (t - t_step) */
     double jac[FW_DIM((MODEL_NX + MODEL_NY) * (MODEL_NX + MODEL_NU))];
 } fw_instance_t;
 
@@ -139,12 +141,19 @@ static void fw_set_start_values(fw_instance_t *s)
     for (int i = 0; i < MODEL_NVARS; ++i) *fw_slot(&s->d, &fw_vars[i]) = fw_vars[i].start;
 }
 
-/* dx = f(t, x, u, p); y too when y != NULL */
+/* dx = f(t, x, u(t), p); y too when y != NULL. Inputs are u + du (t - time),
+ * time being the communication point they were set at (first-order hold). */
 static int fw_eval(fw_instance_t *s, double t, const double *x, double *dx, double *y)
 {
+    const double *u = s->d.u;
+    const double tau = t - s->d.time;
+    if (tau != 0.0) {
+        for (int i = 0; i < MODEL_NU; ++i) s->ut[i] = s->d.u[i] + s->d.du[i] * tau;
+        u = s->ut;
+    }
     s->arg[0] = &t;
     s->arg[1] = x;
-    s->arg[2] = s->d.u;
+    s->arg[2] = u;
     s->arg[3] = s->d.p;
     s->res[0] = dx;
     s->res[1] = y;
@@ -462,7 +471,11 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         if (!fw_check_vr(s, "fmi2SetReal", vr[i], FW_REAL)) return fmi2Error;
         if (!fw_check_settable(s, "fmi2SetReal", vr[i], value[i])) return fmi2Error;
     }
-    for (i = 0; i < nvr; ++i) *fw_slot(&s->d, &fw_vars[vr[i]]) = value[i];
+    for (i = 0; i < nvr; ++i) {
+        const fw_var_t *v = &fw_vars[vr[i]];
+        *fw_slot(&s->d, v) = value[i];
+        if (v->kind == FW_INPUT) s->d.du[v->index] = 0.0; /* a new value is held until a derivative is set */
+    }
     if (nvr > 0) s->d.outputs_valid = 0;
     return fmi2OK;
 }
@@ -707,14 +720,32 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[])
 {
+    static const char fn[] = "fmi2SetRealInputDerivatives";
     fw_instance_t *s = (fw_instance_t *)c;
-    (void)vr;
-    (void)order;
-    (void)value;
-    if (!s) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    FW_ERROR(s, "fmi2SetRealInputDerivatives: inputs are held constant (canInterpolateInputs=false)");
-    return fmi2Error;
+    size_t i;
+    if (!fw_allowed(s, fn, FW_SET_MODES)) return fmi2Error;
+    if (nvr > 0 && (!vr || !order || !value)) {
+        FW_ERROR(s, "%s: NULL array", fn);
+        return fmi2Error;
+    }
+    for (i = 0; i < nvr; ++i) { /* check all before changing anything */
+        if (!fw_check_vr(s, fn, vr[i], FW_REAL)) return fmi2Error;
+        if (fw_vars[vr[i]].kind != FW_INPUT) {
+            FW_ERROR(s, "%s: '%s' (vr %u) is not an input", fn, fw_vars[vr[i]].name, (unsigned)vr[i]);
+            return fmi2Error;
+        }
+        if (order[i] != 1) {
+            FW_ERROR(s, "%s: order %d for '%s': only first derivatives are supported", fn,
+                     (int)order[i], fw_vars[vr[i]].name);
+            return fmi2Error;
+        }
+        if (!isfinite(value[i])) {
+            FW_ERROR(s, "%s: derivative of '%s' is not finite", fn, fw_vars[vr[i]].name);
+            return fmi2Error;
+        }
+    }
+    for (i = 0; i < nvr; ++i) s->d.du[fw_vars[vr[i]].index] = value[i];
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
@@ -770,6 +801,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
             return fmi2Error;
         }
     }
+    for (i = 0; i < MODEL_NU; ++i) s->d.u[i] += s->d.du[i] * h; /* inputs at t0 + h */
     s->d.time = t0 + h;
     s->d.outputs_valid = 0;
     for (i = 0; i < MODEL_NX; ++i) {

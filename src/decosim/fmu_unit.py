@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+from fmpy.fmi2 import FMU2Slave, fmi2Integer, fmi2Real, fmi2ValueReference
 
 from decosim.errors import ConfigError, FmuError
 from decosim.units import Unit
@@ -86,6 +86,7 @@ class FmuUnit(Unit):
             else:
                 deps[v.name] = tuple(d.name for d in u.dependencies if d.causality == "input")
         self.feedthrough = deps
+        self.interpolates_inputs = bool(md.coSimulation.canInterpolateInputs)
         self.parameters: dict[str, Any] = {}
         self.set_parameters(parameters or {})
         self._fmu: FMU2Slave | None = None
@@ -141,6 +142,9 @@ class FmuUnit(Unit):
         self._in_vr = (fmi2ValueReference * n)(*[self._vars[k].valueReference for k in inputs])
         self._in_val = (fmi2Real * n)()
         self._in_np = np.ctypeslib.as_array(self._in_val) if n else np.zeros(0)
+        self._der_val = (fmi2Real * n)()
+        self._der_np = np.ctypeslib.as_array(self._der_val) if n else np.zeros(0)
+        self._der_order = (fmi2Integer * n)(*([1] * n))
 
     # -- lifecycle -----------------------------------------------------------------
     def _call(self, what: str, func, *args) -> Any:  # noqa: ANN001
@@ -188,6 +192,7 @@ class FmuUnit(Unit):
         self._set = fmu.fmi2SetReal
         self._get = fmu.fmi2GetReal
         self._step = fmu.fmi2DoStep
+        self._setder = fmu.fmi2SetRealInputDerivatives
         self._comp = fmu.component
 
     def set_inputs(self, values: np.ndarray) -> None:
@@ -196,6 +201,15 @@ class FmuUnit(Unit):
             self._in_np[:] = values
             try:
                 self._set(self._comp, self._in_vr, self._in_n, self._in_val)
+            except FMICallException as exc:
+                raise FmuError(f"{self.where}: {exc}") from exc
+
+    def set_input_derivatives(self, values: np.ndarray) -> None:
+        """One ``fmi2SetRealInputDerivatives`` (order 1) of the bound inputs."""
+        if self._in_n:
+            self._der_np[:] = values
+            try:
+                self._setder(self._comp, self._in_vr, self._in_n, self._der_order, self._der_val)
             except FMICallException as exc:
                 raise FmuError(f"{self.where}: {exc}") from exc
 

@@ -12,6 +12,16 @@ Each communication step ``k`` (time ``t_k = t0 + k*h``, integer ``k``, no drift)
    (``"jacobi"``), or one after another in visit order, each seeing the outputs
    already advanced by the ones before it (``"gauss-seidel"``).
 
+Input interpolation (``inputs="linear"``, the default): units that can
+interpolate inputs (FMI 2.0 ``canInterpolateInputs``) also get the first time
+derivative of every input that comes from a continuous source (a plant or a
+record; controller commands are held, being sampled). In Gauss-Seidel order an
+input from a unit already stepped is interpolated exactly between ``t_k`` and
+``t_k+1``; otherwise it is extrapolated from ``t_k-1`` and ``t_k``. This makes
+the coupling second order in ``h`` (with ``"hold"``, zero-order hold, the
+coupling error is first order: delaying a stiff storey spring by ``h`` acts
+like a damper ``k h``).
+
 A failure part-way raises :class:`~decosim.errors.SimulationError` whose
 ``partial`` is the :class:`~decosim.results.RunResult` up to the last completed
 step, so a caller can write what was computed.
@@ -61,6 +71,7 @@ class Master:
         step: float,
         scheme: str = "gauss-seidel",
         record: Sequence[str] | None = None,
+        inputs: str = "linear",
     ) -> None:
         if not step > 0:
             raise ConfigError(f"step must be positive, got {step}")
@@ -70,6 +81,9 @@ class Master:
         self.connections = tuple(connections)
         self.step = float(step)
         self.scheme = scheme
+        if inputs not in ("linear", "hold"):
+            raise ConfigError(f"inputs must be 'linear' or 'hold', got {inputs!r}")
+        self.inputs = inputs
         self.record = None if record is None else tuple(record)
         # check the full wiring once, with every unit enabled
         self.graph = build_graph(self.units, self.connections)
@@ -135,30 +149,56 @@ class Master:
         buf = np.zeros(graph.size)
         rec = np.full((n_steps + 1, len(names)), np.nan)
         rec_ok = rec_idx >= 0
+        all_rec = bool(rec_ok.all())
         rec_src = rec_idx[rec_ok]
-        # per-unit closures of the hot path
+        jacobi = self.scheme == "jacobi"
+        first = list(dict.fromkeys(graph.visits))
+        step_names = [u.name for u in graph.units] if jacobi else first
+        stepped_before: dict[str, set[str]] = {}
+        for i, name in enumerate(step_names):
+            stepped_before[name] = set() if jacobi else set(step_names[:i])
+        src_unit = np.empty(graph.size, dtype=object)
+        for u in graph.units:
+            src_unit[graph.out_slices[u.name]] = u.name
+        units_by_name = {u.name: u for u in self.units}
         plans = {}
         for u in graph.units:
+            src = graph.src_index[u.name]
+            manipulated = {slot for slot, _ in manips.get(u.name, ())}
+            isl = graph.in_slices[u.name]
+            interp = None
+            if self.inputs == "linear" and u.interpolates_inputs and len(src):
+                cont = np.array(
+                    [
+                        units_by_name[src_unit[j]].continuous_outputs
+                        and src_unit[j] not in case.disable
+                        and (isl.start + k_) not in manipulated
+                        for k_, j in enumerate(src)
+                    ]
+                )
+                new = np.array([src_unit[j] in stepped_before.get(u.name, ()) for j in src])
+                fac = graph.factor[u.name]
+                scale = (fac if fac is not None else np.ones(len(src))) * cont / h
+                interp = (scale, new)
             plans[u.name] = (
                 u,
-                graph.in_slices[u.name],
-                graph.src_index[u.name],
+                isl,
+                src,
                 graph.factor[u.name],
                 graph.offset[u.name],
                 graph.out_slices[u.name],
                 manips.get(u.name, ()),
                 u.has_feedthrough and len(graph.bound[u.name]) > 0,
+                interp,
             )
         visits = [plans[name] for name in graph.visits]
-        step_order = [plans[u.name] for u in graph.units]
-        if self.scheme == "gauss-seidel":
-            # step in the order units are first visited (data flows forward)
-            first = list(dict.fromkeys(graph.visits))
-            step_order = [plans[name] for name in first]
+        step_order = [plans[name] for name in step_names]
+        b_k = np.zeros(graph.size)  # buffer at t_k (after resolution)
+        b_prev = np.zeros(graph.size)  # buffer at t_k-1
 
-        def gather(plan, t: float) -> None:
-            _, isl, src, fac, ofs, _, mans, _ = plan
-            vals = buf[src]
+        def gather(plan, t: float, source: np.ndarray) -> None:
+            _, isl, src, fac, ofs, _, mans, _, _ = plan
+            vals = source[src]
             if fac is not None:
                 vals = vals * fac
             if ofs is not None:
@@ -166,6 +206,13 @@ class Master:
             buf[isl] = vals
             for slot, m in mans:
                 buf[slot] = m(t, buf[slot])
+
+        def slopes(plan, k: int) -> np.ndarray:
+            scale, new = plan[8]
+            src = plan[2]
+            ahead = np.where(new, buf[src], b_k[src])
+            behind = np.where(new, b_k[src], b_prev[src] if k > 0 else b_k[src])
+            return (ahead - behind) * scale
 
         k = 0
         t = t0
@@ -176,37 +223,47 @@ class Master:
                 u.initialize(t0, stop)
             for _, m in (x for lst in manips.values() for x in lst):
                 m.reset()
-            jacobi = self.scheme == "jacobi"
             while True:
                 t = t0 + k * h
                 # 1. resolve signals at t_k
                 for plan in visits:
-                    u, isl, _, _, _, osl, _, ft = plan
+                    u, isl, _, _, _, osl, _, ft, _ = plan
                     if ft:
-                        gather(plan, t)
+                        gather(plan, t, buf)
                         u.set_inputs(buf[isl])
                     buf[osl] = u.get_outputs()
                 # 2. record
-                if rec_ok.all():
+                if all_rec:
                     rec[k] = buf[rec_idx]
                 else:
                     rec[k, rec_ok] = buf[rec_src]
                 if k == n_steps:
                     break
+                b_prev, b_k = b_k, b_prev
+                b_k[:] = buf
                 # 3. step
                 if jacobi:
                     for plan in step_order:
-                        u, isl, _, _, _, _, _, ft = plan
+                        u, isl, _, _, _, _, _, ft, interp = plan
                         if not ft:
-                            gather(plan, t)
+                            gather(plan, t, buf)
                             u.set_inputs(buf[isl])
+                        if interp is not None:
+                            u.set_input_derivatives(slopes(plan, k))
                     for plan in step_order:
                         plan[0].do_step(t, h)
+                    for plan in step_order:  # every output at t_k+1 before resolving
+                        buf[plan[5]] = plan[0].get_outputs()
                 else:
                     for plan in step_order:
-                        u, isl, _, _, _, osl, _, _ = plan
-                        gather(plan, t)
-                        u.set_inputs(buf[isl])
+                        u, isl, _, _, _, osl, _, _, interp = plan
+                        if interp is None:
+                            gather(plan, t, buf)
+                            u.set_inputs(buf[isl])
+                        else:
+                            gather(plan, t, b_k)
+                            u.set_inputs(buf[isl])
+                            u.set_input_derivatives(slopes(plan, k))
                         u.do_step(t, h)
                         buf[osl] = u.get_outputs()
                 k += 1

@@ -245,6 +245,7 @@ class RecordUnit(PythonUnit):
     inputs = ()
     outputs = ("value",)
     feedthrough = {"value": ()}
+    continuous_outputs = True  # a record is a continuous signal: masters may interpolate it
 
     def __init__(self, name: str, record: Record, step: float) -> None:
         self.record = record

@@ -8,7 +8,8 @@ an error names the file, the field and what was expected. The runtime
 System file layout (see ``examples/building-3.toml`` for a documented file)::
 
     name = "my-building"
-    [simulation]   step = 0.001, stop = 30.0, scheme = "gauss-seidel" | "jacobi"
+    [simulation]   step = 0.001, stop = 30.0, scheme = "gauss-seidel" | "jacobi",
+                   inputs = "linear" | "hold"
     [[components]] name, type = "fmu" | "record" | "ismc", plus the type's fields
     [[connections]] from = "a.y", to = "b.u", factor = 1.0, offset = 0.0
     [[faults]]     target = "floor1.u", kind = "step" | "stuck" | "noise", ...
@@ -148,6 +149,9 @@ class SystemSpec:
         Communication step and stop time [s]; the grid is ``k * step``.
     scheme : str
         ``"gauss-seidel"`` or ``"jacobi"``.
+    inputs : str
+        ``"linear"`` (interpolate/extrapolate continuous inputs where the FMU
+        can) or ``"hold"`` (zero-order hold); see :mod:`decosim.master`.
     components, connections : tuple
         The structure.
     faults : tuple of FaultSpec
@@ -166,6 +170,7 @@ class SystemSpec:
     components: tuple[ComponentSpec, ...]
     connections: tuple[ConnectionSpec, ...] = ()
     scheme: str = "gauss-seidel"
+    inputs: str = "linear"
     faults: tuple[FaultSpec, ...] = ()
     cases: tuple[CaseSpec, ...] = (CaseSpec("nominal"),)
     record: tuple[str, ...] | None = None
@@ -270,6 +275,12 @@ def parse_system(data: Mapping[str, Any], source: Path | None = None) -> SystemS
     scheme = _typed(sim.get("scheme", "gauss-seidel"), str, f"{f}: simulation.scheme")
     if scheme not in SCHEMES:
         raise ConfigError(f"{f}: simulation.scheme must be one of {SCHEMES}, got {scheme!r}")
+    inputs = _typed(sim.get("inputs", "linear"), str, f"{f}: simulation.inputs")
+    if inputs not in ("linear", "hold"):
+        raise ConfigError(f"{f}: simulation.inputs must be 'linear' or 'hold', got {inputs!r}")
+    extra = set(sim) - {"step", "stop", "scheme", "inputs"}
+    if extra:
+        raise ConfigError(f"{f}: simulation: unknown field(s) {sorted(extra)}; allowed step, stop, scheme, inputs")
 
     comps: list[ComponentSpec] = []
     seen: set[str] = set()
@@ -360,6 +371,7 @@ def parse_system(data: Mapping[str, Any], source: Path | None = None) -> SystemS
         components=tuple(comps),
         connections=tuple(conns),
         scheme=scheme,
+        inputs=inputs,
         faults=faults,
         cases=tuple(cases) or (CaseSpec("nominal"),),
         record=record,

@@ -32,7 +32,17 @@ class Unit(ABC):
         Variable names.
     feedthrough : dict of str to tuple of str
         For each output, the inputs it depends on directly at the same instant.
+    continuous_outputs : bool
+        True if the outputs are samples of continuous signals (plants, records),
+        which a master may interpolate; False for sampled units such as
+        controllers, whose outputs are held over a step.
+    interpolates_inputs : bool
+        True if :meth:`set_input_derivatives` is supported (FMI 2.0
+        ``canInterpolateInputs``).
     """
+
+    continuous_outputs: bool = True
+    interpolates_inputs: bool = False
 
     name: str
     inputs: tuple[str, ...]
@@ -55,6 +65,9 @@ class Unit(ABC):
     def get_outputs(self) -> np.ndarray:
         """Return all outputs (order of ``outputs``) at the current time."""
 
+    def set_input_derivatives(self, values: np.ndarray) -> None:  # noqa: B027 - optional
+        """Set first time derivatives of the bound inputs for the coming step."""
+
     @abstractmethod
     def do_step(self, t: float, h: float) -> None:
         """Advance from ``t`` to ``t + h`` with the inputs held."""
@@ -71,11 +84,15 @@ class Unit(ABC):
 class PythonUnit(Unit):
     """Base for units written in Python (controllers, observers, signal sources).
 
+    Python units are sampled: their outputs are held over a step
+    (``continuous_outputs = False``) unless a subclass says otherwise.
     Subclasses set ``inputs``, ``outputs`` and ``feedthrough`` and implement
     :meth:`initialize`, :meth:`output` and :meth:`update`. Input values arrive
     as a float array in ``self.u`` ordered like ``inputs`` (unconnected inputs
     keep their default value 0).
     """
+
+    continuous_outputs = False
 
     def __init__(self, name: str) -> None:
         self.name = name
@@ -93,28 +110,31 @@ class PythonUnit(Unit):
         )
 
     def set_inputs(self, values: np.ndarray) -> None:
-        """Store the bound inputs and recompute the outputs (feedthrough)."""
+        """Store the bound inputs (outputs are recomputed when next read)."""
         if getattr(self, "_contiguous", False):
             self.u[:] = values
         else:
             self.u[self._pos] = values
-        self.y = self.output(self.t, self.u)
+        self._dirty = True
 
     def get_outputs(self) -> np.ndarray:
-        """Outputs at the current time."""
+        """Outputs at the current time (computed once per change of inputs or time)."""
+        if self._dirty:
+            self.y = self.output(self.t, self.u)
+            self._dirty = False
         return self.y
 
     def do_step(self, t: float, h: float) -> None:
-        """Advance the internal state, then recompute the outputs at ``t + h``."""
+        """Advance the internal state to ``t + h``."""
         self.update(t, h, self.u)
         self.t = t + h
-        self.y = self.output(self.t, self.u)
+        self._dirty = True
 
     def initialize(self, t0: float, t_stop: float) -> None:
         """Reset the time; subclasses reset their state and call this."""
         self.t = t0
         self.u[:] = 0.0
-        self.y = self.output(t0, self.u)
+        self._dirty = True
 
     @abstractmethod
     def output(self, t: float, u: np.ndarray) -> np.ndarray:

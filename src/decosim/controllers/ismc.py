@@ -25,6 +25,7 @@ then holds ``||sigma|| = beta d / (mu - d) <= beta`` whenever ``mu >= 2 d``).
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -160,34 +161,51 @@ class IsmcController(PythonUnit):
         )
         self.feedthrough = {y: self.inputs for y in self.outputs}
         self._m = m
-        self._GA = params.G @ params.A
-        self._GB = params.G @ params.B
+        # integral of Eq. 3-5 kept in sigma space: G * int(A x + B k x) = int(M x), M = G A + G B k
+        self._M = params.G @ params.A + params.G @ params.B @ params.k
+        # single-input fast path in plain floats (the per-step cost is Python overhead)
+        self._scalar = m == 1
+        if self._scalar:
+            self._k1 = tuple(float(v) for v in params.k[0])
+            self._g1 = tuple(float(v) for v in params.G[0])
+            self._m1 = tuple(float(v) for v in self._M[0])
         super().__init__(name)
 
     def initialize(self, t0: float, t_stop: float) -> None:
         """Restart: integral zero, ``x(t0)`` latched at the first step."""
-        self._integral = np.zeros(self._m)  # G * int(A x + B u_lin): kept in sigma space
-        self._gx0: np.ndarray | None = None
+        self._integral = np.zeros(self._m)
+        self._i1 = 0.0
+        self._gx0: np.ndarray | float | None = None
         super().initialize(t0, t_stop)
-
-    def _parts(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        p = self.params
-        u_lin = p.k @ x
-        gx = p.G @ x
-        gx0 = gx if self._gx0 is None else self._gx0
-        sigma = gx - gx0 - self._integral
-        mu = p.mu0 + (p.mu_x * float(np.linalg.norm(x)) if p.mu_x else 0.0)
-        u_ism = -mu * sigma / (float(np.linalg.norm(sigma)) + p.beta)
-        return u_lin, sigma, u_ism
 
     def output(self, t: float, u: np.ndarray) -> np.ndarray:
         """``[u, sigma, u_lin, u_ism]`` for the state ``u`` (this unit's inputs)."""
-        u_lin, sigma, u_ism = self._parts(u)
+        p = self.params
+        if self._scalar:
+            x = u.tolist()
+            u_lin = sum(a * b for a, b in zip(self._k1, x, strict=True))
+            gx = sum(a * b for a, b in zip(self._g1, x, strict=True))
+            sigma = 0.0 if self._gx0 is None else gx - self._gx0 - self._i1
+            mu = p.mu0
+            if p.mu_x:
+                mu += p.mu_x * math.sqrt(sum(v * v for v in x))
+            u_ism = -mu * sigma / (abs(sigma) + p.beta)
+            return np.array((u_lin + u_ism, sigma, u_lin, u_ism))
+        u_lin = p.k @ u
+        gx = p.G @ u
+        sigma = np.zeros(self._m) if self._gx0 is None else gx - self._gx0 - self._integral
+        mu = p.mu0 + (p.mu_x * float(np.linalg.norm(u)) if p.mu_x else 0.0)
+        u_ism = -mu * sigma / (float(np.linalg.norm(sigma)) + p.beta)
         return np.concatenate([u_lin + u_ism, sigma, u_lin, u_ism])
 
     def update(self, t: float, h: float, u: np.ndarray) -> None:
         """Advance ``G ∫ (A x + B u_lin)`` over the step (rectangle rule)."""
+        if self._scalar:
+            x = u.tolist()
+            if self._gx0 is None:
+                self._gx0 = sum(a * b for a, b in zip(self._g1, x, strict=True))
+            self._i1 += h * sum(a * b for a, b in zip(self._m1, x, strict=True))
+            return
         if self._gx0 is None:
             self._gx0 = self.params.G @ u
-        u_lin = self.params.k @ u
-        self._integral = self._integral + h * (self._GA @ u + self._GB @ u_lin)
+        self._integral = self._integral + h * (self._M @ u)

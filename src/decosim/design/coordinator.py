@@ -149,9 +149,11 @@ def alg_2(
         ``gains["K_x"] = R_i^-1 B_i^T K_i`` (local control ``u = -K_x x``),
         ``gains["K_S"] = R_i^-1 B_i^T`` (compensation control ``-K_S S``,
         Eq. 2-58); ``closed_loop_eigs`` of ``A_i - B_i K_x``; ``info`` has
-        ``G`` (``B R^-1 B^T``), ``F`` (``A - G K``), the Riccati residual, the
-        stacked ``Phi``, ``Psi`` of 2-57 (:func:`compensation_matrices`) and
-        the finite-horizon gains if asked.
+        ``A`` (``A_i``), ``L`` (all ``L_ij``), ``G`` (``B R^-1 B^T``), ``F``
+        (``A - G K``), the Riccati residual, the stacked ``Phi``, ``Psi``, ``Z``
+        and ``offsets`` of 2-57 (:func:`compensation_matrices`) and the
+        finite-horizon gains if asked. ``margin`` is the local loop's stability
+        margin ``-max Re eig(F)``.
 
     Raises
     ------
@@ -232,6 +234,8 @@ def alg_2(
     for idx, p in enumerate(per):
         sub = p["sub"]
         info = {
+            "A": sub.A,
+            "L": L,
             "G": p["G"],
             "F": p["F"],
             "Cz": p["Cz"],
@@ -317,7 +321,7 @@ def compensation_rhs(
     N = len(design)
     out = []
     for i, d in enumerate(design):
-        A = d.info["F"] + d.info["G"] @ d.gains["K"]  # A_i
+        A = d.info["A"]
         G, Ci = d.info["G"], d.info["Cz"]
         z = sum((L[i, j] @ x[j] for j in range(N) if (i, j) in L), np.zeros(Ci.shape[1]))
         back = sum(
@@ -371,7 +375,7 @@ def solve_compensation(
         dS = np.zeros_like(Sv)
         for i, d in enumerate(design):
             Si = Sv[off[i] : off[i + 1]]
-            A = d.info["F"] + d.info["G"] @ d.gains["K"]
+            A = d.info["A"]
             back = sum((L[j, i].T @ ls[j] for j in range(N) if (j, i) in L), np.zeros(ns[i]))
             dS[off[i] : off[i + 1]] = (
                 -A.T @ Si + Ks[i] @ d.info["G"] @ Si - Ks[i] @ d.info["Cz"] @ zs[i] + back

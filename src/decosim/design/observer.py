@@ -522,9 +522,13 @@ def alg_4_1(
     :math:`\bar{\mathbb W} = \mathcal P A_d^T + A_d \mathcal P + N^T B_d^T + B_d N`,
     :math:`\bar{\mathbb L} = A_d^T J + J A_d + C_d^T R^T + R C_d - J M_d - M_d^T J`,
     ``P > 0``, ``J > 0``; ``K = N P^-1``, ``L_d = -J^-1 R`` (readings R4.1-R4.3 of
-    thesis-readings.md; ``S = I``).  All matrices are block diagonal
-    (``K = diag(k_i)``, ``L_d = diag(L_i)``), so the problem is stated exactly as
-    one block per subsystem sharing the scalar ``eps``.
+    thesis-readings.md; ``S = I``).  Like Alg. 3-1 (reading R3.8), minimising
+    ``eps`` alone leaves the observer gains unbounded (about 1e8 for section
+    4.4); such results carry ``info["diverging"] = True`` and a ``RuntimeWarning``.
+
+    All matrices are block diagonal (``K = diag(k_i)``, ``L_d = diag(L_i)``), so
+    the problem is stated exactly as one block per subsystem sharing the scalar
+    ``eps``.
     """
     return _one_shot(
         "4-1",
@@ -588,7 +592,10 @@ def alg_4_3(
 
     Eq. 4-48 is Eq. 4-42 (see :func:`alg_4_1`) with the subsystem's own
     ``A_i, B_i, C_i, M_i, Gamma_i`` and ``lambda_i``; ``k_i = N_i P_i^-1``,
-    ``L_i = -J_i^-1 R_i`` (readings R4.1-R4.3 of thesis-readings.md).
+    ``L_i = -J_i^-1 R_i`` (readings R4.1-R4.3 of thesis-readings.md).  Without the
+    conditioning constraints the observer gains are unbounded (about 1e8 for
+    section 4.4): flagged by ``info["diverging"]`` and a ``RuntimeWarning``; use
+    :func:`alg_4_4`.
     """
     return _per_subsystem(
         "4-3",
@@ -618,7 +625,10 @@ def alg_4_4(
     (the same forms as :func:`alg_4_2`).  Section 4.4 uses
     ``lam = (1.91, 1.99, 1.99)``; with ``K_N`` left out of the objective
     (``include_kN=False``, thesis-readings.md) the printed ``k_2, k_3, L_2, L_3``
-    are reproduced to about 1e-3 and subsystem 1 to about 3 %.
+    are reproduced to about 1e-3 and subsystem 1 to about 3 %.  With
+    ``include_kN=True`` (the printed objective) Clarabel does not reach an
+    accurate optimum for subsystem 2 of section 4.4 and
+    :class:`LmiInfeasibleError` is raised.
     """
     return _per_subsystem(
         "4-4",

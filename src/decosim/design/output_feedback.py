@@ -15,13 +15,28 @@ Readings used (thesis-readings.md):
   transpose on the right). Only then is 5-48 equivalent to 5-40 with
   ``P = T_N P_d T_N^T``. ``N_i`` is ``p x (n - p)`` (the printed 4x4 / 2x2 ``N``
   have the wrong sizes).
-* R5.3 — ``C_i B_i`` must be invertible for the sliding surface (``G_i = C_i B_i``
-  invertible, Eq. 5-7). When it is singular a :class:`ConfigError` is raised
-  unless ``sliding="pinv"`` is passed, which uses the Moore–Penrose inverse in
-  ``T = I - B (C B)^+ C`` as Eq. 5-10 literally writes (``T = I`` when
-  ``C B = 0``: no unmatched projection, the LMI then treats all of ``Phi`` as
-  unmatched), or ``sliding_C=`` gives another sliding output matrix.
+* R5.3 — the sliding surface needs ``G_i = (C_i B_i)^+`` with ``G_i C_i B_i = I``
+  (Eqs. 5-7 … 5-10; "C_i B_i invertible"), i.e. ``C_i B_i`` of full column rank.
+  Otherwise a :class:`ConfigError` is raised unless ``sliding="pinv"`` is
+  passed, which uses the Moore–Penrose inverse in ``T = I - B (C B)^+ C`` as
+  Eq. 5-10 literally writes (``T = I`` when ``C B = 0``: nothing is removed by
+  the sliding mode and the LMI treats all of ``Phi`` as unmatched), or
+  ``sliding_C=`` gives another sliding output matrix.
 * R5.1, R5.2 — the generator of section 5.4 (:func:`generator_subsystems`).
+
+The generator (section 5.4), the documented choice (R5.3; :func:`design_generator`):
+
+* subsystem 2 (``C_2 B_2 = 0``): ``sliding="pinv"`` (``T_2 = I``), Alg. 5-2 with
+  ``N_2 = 1.89`` gives ``K_2 = -3.9138`` (printed -3.9167, 0.07 %);
+* subsystem 1: ``(A_1, B_1)`` has the uncontrollable modes ``{0, a22}`` (the
+  rotor angle/speed are driven only through ``x25``), Alg. 5-2 is infeasible for
+  every ``N_1``. The design is made on the controllable part (``x13, x14``, seen
+  through ``y12 = x12 + 0.1 x14``) and mapped back (``K_1 = [0, k]``); the
+  uncontrollable eigenvalues ``0`` and ``a22`` stay. Consequently the 6-state
+  linear loop keeps the eigenvalue 0 for every decentralised static gain (the
+  ``x11`` column of the linear ``A`` is zero: ``a61 = 0`` and ``a21 sin 2x11`` is in
+  ``W_1``) — marginal, not asymptotic, stability; the printed ``K_1, K_2`` are no
+  better.
 
 The LMIs are assembled by :func:`sof_lmi` with :func:`cvxpy.bmat` laid out like
 the printed matrices.
@@ -50,6 +65,7 @@ __all__ = [
     "alg_5_3",
     "alg_5_4",
     "controllable_part",
+    "design_generator",
     "generator_coefficients",
     "generator_interconnection",
     "generator_subsystems",
@@ -410,8 +426,9 @@ def _one_shot(
         "closed_loop_eigs_decoupled": np.linalg.eigvals(A_d + B_d @ K_d @ C_d),
         "assembly": (
             "block-wise: the aggregate LMI 5-56 with A_d, B_d, C_d, T_d block diagonal and "
-            "K = diag(K_i) is a permutation of diag(LMI 5-48 of each subsystem) with eps, kH, kP "
-            "shared (solver notes of thesis-readings.md)"
+            "P_1, P_2, H block diagonal (needed for K = diag(K_i)) is a permutation of "
+            "diag(LMI 5-48 of each subsystem) with eps, kH, kP shared (solver notes of "
+            "thesis-readings.md)"
         ),
     }
     return [
@@ -668,6 +685,61 @@ def controllable_part(sub: SubsystemModel, tol: float = 1e-9) -> tuple[Subsystem
     R = Uc[:, :pr].T
     sub_c = SubsystemModel(f"{sub.name}/ctrb", V.T @ sub.A @ V, V.T @ sub.B, R @ CV)
     return sub_c, R
+
+
+def design_generator(
+    coefficients: Mapping[str, float] | None = None,
+    *,
+    N_i: tuple[Any, Any] = (1.0, 1.89),
+    margin: float = DEFAULT_MARGIN,
+    solver_options: Mapping[str, Any] | None = None,
+) -> list[DesignResult]:
+    """Alg. 5-2 for the generator with the documented choice of reading R5.3.
+
+    Subsystem 1 is designed on its controllable part (:func:`controllable_part`)
+    and the gain mapped back to the full output (``K_1 = K_c R``); subsystem 2
+    uses ``sliding="pinv"`` (``C_2 B_2 = 0``). ``closed_loop_eigs`` of
+    subsystem 1 are those of the full ``A_1 + B_1 K_1 C_1`` (they include the
+    uncontrollable ``0`` and ``a22``); ``info["reduced"]`` holds the reduced
+    design. ``info["full_loop_eigs"]`` are those of the 6-state linear loop.
+    """
+    s1, s2 = generator_subsystems(coefficients)
+    sub_c, R = controllable_part(s1)
+    (r1,) = alg_5_2([sub_c], N_i=N_i[0], margin=margin, solver_options=solver_options)
+    (r2,) = alg_5_2([s2], N_i=N_i[1], margin=margin, solver_options=solver_options, sliding="pinv")
+    K1 = r1.gains["K"] @ R
+    ic = generator_interconnection(coefficients)
+    Kd = sla.block_diag(K1, r2.gains["K"])
+    full = np.linalg.eigvals(ic.full_A() + ic.full_B() @ Kd @ sla.block_diag(s1.C, s2.C))
+    choice = (
+        "subsystem 1 designed on its controllable part (x13, x14; reading R5.3), "
+        "subsystem 2 with T = I - B (C B)^+ C = I (C2 B2 = 0)"
+    )
+    r1_full = DesignResult(
+        algorithm=r1.algorithm,
+        subsystem=s1.name,
+        gains={"K": K1},
+        lyapunov=dict(r1.lyapunov),
+        objective=dict(r1.objective),
+        status=r1.status,
+        margin=r1.margin,
+        solve_time=r1.solve_time,
+        closed_loop_eigs=np.linalg.eigvals(s1.A + s1.B @ K1 @ s1.C),
+        info={**r1.info, "reduced": r1, "R": R, "choice": choice, "full_loop_eigs": full},
+    )
+    r2_full = DesignResult(
+        algorithm=r2.algorithm,
+        subsystem=s2.name,
+        gains=dict(r2.gains),
+        lyapunov=dict(r2.lyapunov),
+        objective=dict(r2.objective),
+        status=r2.status,
+        margin=r2.margin,
+        solve_time=r2.solve_time,
+        closed_loop_eigs=r2.closed_loop_eigs,
+        info={**r2.info, "choice": choice, "full_loop_eigs": full},
+    )
+    return [r1_full, r2_full]
 
 
 ALGORITHMS: dict[str, Callable[..., list[DesignResult]]] = {

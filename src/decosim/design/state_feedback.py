@@ -181,18 +181,28 @@ def _opt_value(x: cp.Expression) -> np.ndarray:
     v = x.value
     if v is None:  # pragma: no cover - solve() raises before this
         raise ConfigError("no solution value")
-    return np.asarray(v, dtype=float)
+    return np.array(v, dtype=float)  # a copy: cached problems are re-solved
 
 
-def _warn_diverging(alg: str, where: str, k: np.ndarray) -> bool:
+def _warn_diverging(
+    alg: str, where: str, k: np.ndarray, Ps: Sequence[np.ndarray] = (), margin: float = 0.0
+) -> bool:
+    """Flag a solution of an eps-only problem that has no minimiser (reading R3.8).
+
+    Diverging means a gain norm above :data:`DIVERGING_GAIN`, or a Lyapunov
+    matrix pinned at the strictness margin (``lambda_min(P) < 10 margin``: the
+    infimum is approached by ``P -> 0`` and only the margin stops it).
+    """
     norm = float(np.linalg.norm(k, 2)) if k.size else 0.0
-    if norm > DIVERGING_GAIN:
+    pinned = any(np.linalg.eigvalsh(0.5 * (P + P.T)).min() < 10 * margin for P in Ps)
+    if norm > DIVERGING_GAIN or pinned:
+        why = f"gain norm {norm:.3g}" + (", P pinned at the strictness margin" if pinned else "")
         warnings.warn(
-            f"Algorithm {alg}, {where}: gain norm {norm:.3g} -- minimising eps alone has "
-            "no minimiser and the gains diverge (reading R3.8); use the conditioned "
-            f"variant (Algorithm {_CONDITIONED[alg]})",
+            f"Algorithm {alg}, {where}: {why} -- minimising eps alone has no minimiser "
+            "and the solution is set by the solver's stopping point (reading R3.8); use "
+            f"the conditioned variant (Algorithm {_CONDITIONED[alg]})",
             RuntimeWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
         return True
     return False
@@ -355,7 +365,7 @@ def _design_per_subsystem(
         if T is not None:
             info["T"], info["M"] = T, M
         if not conditioned:
-            info["diverging"] = _warn_diverging(alg, f"subsystem {s.name}", k)
+            info["diverging"] = _warn_diverging(alg, f"subsystem {s.name}", k, [P], margin)
         results.append(
             DesignResult(
                 algorithm=alg,
@@ -394,9 +404,11 @@ def alg_3_1(
 
     Per reading R3.8 of thesis-readings.md this problem has no minimiser: the
     infimum ``eps = 1`` is structural and ``N_i``, ``P_i`` grow without bound.
-    This function solves it anyway and returns what the solver stops at; when
-    the gain norm exceeds :data:`DIVERGING_GAIN` it emits a ``RuntimeWarning``
-    and sets ``info["diverging"] = True``.  Use :func:`alg_3_2` for a usable gain.
+    This function solves it anyway and returns what the solver stops at (for
+    the building floors ``eps = 1.00003`` and gains of about 1e12); when the gain
+    norm exceeds :data:`DIVERGING_GAIN` or ``P`` sits at the strictness margin it
+    emits a ``RuntimeWarning`` and sets ``info["diverging"] = True``.  Use
+    :func:`alg_3_2` for a usable gain.
 
     Parameters
     ----------
@@ -869,7 +881,7 @@ def _one_shot_unknown(
     Ad = _block_diag([s.A for s in subs])
     Bd = _block_diag([s.B for s in subs])
     eig_full = np.linalg.eigvals(Ad + Bd @ K)
-    diverging = False if conditioned else _warn_diverging(alg, "one-shot design", K)
+    diverging = False if conditioned else _warn_diverging(alg, "one-shot design", K, Pv, margin)
     eqs = ("3-46", "3-47", "3-48") if conditioned else ("3-46",)
     results = []
     for i, s in enumerate(subs):
@@ -918,11 +930,15 @@ _ONE_SHOT_PARAMS_DOC = """
     Gamma : array_like or sequence of array_like, optional
         Unmatched channels ``Gamma_i``; default ``[T_i M_i]`` (Eq. 3-41,
         readings R3.3, R3.6).
-    formulation : {"auto", "blockwise", "full"}
-        ``"blockwise"`` states the aggregate LMIs as their diagonal blocks
-        sharing the scalars (exact when ``Y^T Y`` is block diagonal; fast);
-        ``"full"`` assembles the printed aggregate matrices (slow for large N);
-        ``"auto"`` picks blockwise whenever it is exact.
+    formulation : {"auto", "stacked", "blockwise", "full"}
+        All four solve the same problem exactly.  ``"full"`` assembles the printed
+        aggregate matrices of Eqs. 3-46/3-47/3-48 (slow: about 9 s at N = 100);
+        ``"blockwise"`` states them as their per-subsystem diagonal blocks with
+        cp.bmat, sharing the scalars ``eps, kN, kP`` (needs a block-diagonal
+        ``Y^T Y``); ``"stacked"`` is the fast form of the blockwise problem
+        (identical subsystems merged, blocks turned into exact sparse affine maps
+        and grouped, see :func:`_solve_stacked`; well under 1 s at N = 100);
+        ``"auto"`` (default) uses ``"stacked"`` whenever it is exact, else ``"full"``.
     margin : float
         Strictness margin of the strict LMIs.
     solver_options : dict, optional
@@ -934,13 +950,16 @@ _ONE_SHOT_PARAMS_DOC = """
         One per subsystem, sharing ``objective``, ``status``, ``solve_time``;
         ``gains["k"]`` is the subsystem's diagonal block of ``K``, and
         ``info["K"]`` the aggregate block-diagonal ``K``; ``info
-        ["closed_loop_eigs_full"]`` the eigenvalues of ``A_d + B_d K``.
+        ["closed_loop_eigs_full"]`` the eigenvalues of ``A_d + B_d K``;
+        ``info["formulation"]`` and ``info["distinct_blocks"]`` say how it was
+        solved.  Subsystems whose block does not bind the shared scalars have
+        non-unique optimal gains (any feasible ``P_i, N_i`` is optimal).
 
     Raises
     ------
     ConfigError
         Bad matrix sizes, ``B_i`` without full column rank, or a ``Y`` that
-        couples subsystems with ``formulation="blockwise"``.
+        couples subsystems with ``formulation="stacked"``/``"blockwise"``.
     LmiInfeasibleError
         The one-shot LMI is infeasible (the message names the blocks).
 """
@@ -955,8 +974,7 @@ def alg_3_3(
     margin: float = DEFAULT_MARGIN,
     solver_options: Mapping[str, Any] | None = None,
 ) -> list[DesignResult]:
-    (
-        r"""Algorithm 3-3: one shot, minimise :math:`\epsilon` subject to Eq. 3-46.
+    r"""Algorithm 3-3: one shot, minimise :math:`\epsilon` subject to Eq. 3-46.
 
     .. math::
 
@@ -971,10 +989,9 @@ def alg_3_3(
     and ``P``, ``N`` block diagonal so ``K`` is decentralised (Figure 3-3).
     As for :func:`alg_3_1`, minimising ``eps`` alone has no minimiser (reading
     R3.8): the result is returned with a ``RuntimeWarning`` and
-    ``info["diverging"] = True`` when the gains blow up.
+    ``info["diverging"] = True`` when the gains blow up (or
+    :class:`LmiInfeasibleError` if the solver stops inaccurately).
     """
-        + _ONE_SHOT_PARAMS_DOC
-    )
     return _one_shot_unknown(
         "3-3",
         subsystems,
@@ -996,8 +1013,7 @@ def alg_3_4(
     margin: float = DEFAULT_MARGIN,
     solver_options: Mapping[str, Any] | None = None,
 ) -> list[DesignResult]:
-    (
-        r"""Algorithm 3-4: one shot, minimise :math:`\epsilon + k_N + k_P`.
+    r"""Algorithm 3-4: one shot, minimise :math:`\epsilon + k_N + k_P`.
 
     Subject to ``P > 0``, Eq. 3-46 (see :func:`alg_3_3`; (2,2) block ``-I``
     per reading R3.4) and the conditioning constraints
@@ -1017,8 +1033,6 @@ def alg_3_4(
     thesis-readings.md).  The printed gain of section 3.4.3 is not reproducible
     (reading R3.7).
     """
-        + _ONE_SHOT_PARAMS_DOC
-    )
     return _one_shot_unknown(
         "3-4",
         subsystems,
@@ -1115,7 +1129,7 @@ def _one_shot_known(
         obj["kN"] = float(kN.value)
         obj["kP"] = float(kP.value)
     eig_full = np.linalg.eigvals(A + B @ K)
-    diverging = False if conditioned else _warn_diverging(alg, "one-shot design", K)
+    diverging = False if conditioned else _warn_diverging(alg, "one-shot design", K, [Pv], margin)
     eqs = ("3-67", "3-68", "3-69") if conditioned else ("3-67",)
     results = []
     for i, s in enumerate(subs):
@@ -1199,8 +1213,7 @@ def alg_3_5(
     margin: float = DEFAULT_MARGIN,
     solver_options: Mapping[str, Any] | None = None,
 ) -> list[DesignResult]:
-    (
-        r"""Algorithm 3-5: known interconnections, minimise :math:`\epsilon` s.t. Eq. 3-67.
+    r"""Algorithm 3-5: known interconnections, minimise :math:`\epsilon` s.t. Eq. 3-67.
 
     .. math::
 
@@ -1214,10 +1227,12 @@ def alg_3_5(
     with the (2,2) block ``-I`` (reading R3.4; printed 0).  With ``E_i``
     parallel to ``B_i`` (the building), ``M_d = 0`` (reading R3.6) and the
     middle row/column is a decoupled ``-I``.  Minimising ``eps`` alone has no
-    minimiser (reading R3.8); see :func:`alg_3_6`.
+    minimiser (reading R3.8): with ``M_d = 0`` the infimum ``eps = 0`` is
+    approached by ``P -> 0`` (for the building Clarabel stops with ``P`` at the
+    strictness margin and gains of order 1e6-1e7).  Such a result is returned with
+    ``info["diverging"] = True`` and a ``RuntimeWarning``; if the solver stops
+    inaccurately, :class:`LmiInfeasibleError` is raised.  See :func:`alg_3_6`.
     """
-        + _KNOWN_PARAMS_DOC
-    )
     return _one_shot_known(
         "3-5",
         model,
@@ -1237,8 +1252,7 @@ def alg_3_6(
     margin: float = DEFAULT_MARGIN,
     solver_options: Mapping[str, Any] | None = None,
 ) -> list[DesignResult]:
-    (
-        r"""Algorithm 3-6: known interconnections, minimise :math:`\epsilon + k_N + k_P`.
+    r"""Algorithm 3-6: known interconnections, minimise :math:`\epsilon + k_N + k_P`.
 
     Subject to ``P > 0``, Eq. 3-67 (see :func:`alg_3_5`, reading R3.4) and
 
@@ -1249,10 +1263,15 @@ def alg_3_6(
         \begin{bmatrix} \mathcal P & I \\ I & k_P I \end{bmatrix} > 0 \quad (3\text{-}69)
 
     (``P > I/kP``, reading R3.5).  The printed overlapping gain of section 3.4.4
-    is not reproducible (reading R3.7).
+    is not reproducible (reading R3.7): for the building the optimum has gains of
+    order 1e-4 and ``A + B K`` keeps the open-loop spectrum (max Re -0.338).
+
+    With ``structure="decentralized"`` the building problem is numerically
+    intractable: the uncoupled-gain loop ``A`` (``K = 0``) admits no
+    block-diagonal Lyapunov matrix (that LMI is infeasible), so ``N`` must be of
+    order 1e7 against ``B = 1.667e-4`` and Clarabel stops inaccurately; the
+    result violates the strict LMIs and :class:`LmiInfeasibleError` is raised.
     """
-        + _KNOWN_PARAMS_DOC
-    )
     return _one_shot_known(
         "3-6",
         model,
@@ -1263,6 +1282,11 @@ def alg_3_6(
         solver_options=solver_options,
     )
 
+
+for _f in (alg_3_3, alg_3_4):
+    _f.__doc__ = (_f.__doc__ or "") + _ONE_SHOT_PARAMS_DOC
+for _f in (alg_3_5, alg_3_6):
+    _f.__doc__ = (_f.__doc__ or "") + _KNOWN_PARAMS_DOC
 
 ALGORITHMS: dict[str, Callable[..., list[DesignResult]]] = {
     "3-1": alg_3_1,

@@ -447,7 +447,7 @@ def _model_description_xml(plant: _Plant, guid: str, sources: list[str]) -> str:
         ' numberOfEventIndicators="0">',
         f"  <CoSimulation modelIdentifier={quoteattr(plant.name)}"
         ' needsExecutionTool="false" canHandleVariableCommunicationStepSize="true"'
-        ' canInterpolateInputs="false" maxOutputDerivativeOrder="0"'
+        ' canInterpolateInputs="true" maxOutputDerivativeOrder="0"'
         ' canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false"'
         ' canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="true"'
         ' canSerializeFMUstate="true" providesDirectionalDerivative="true">',

@@ -1,0 +1,94 @@
+"""Time Algorithm 3-4 (one shot) against Algorithm 3-2 (per subsystem) on N-floor buildings.
+
+The N-floor building repeats the floors of section 3.4: floors 1 … N-1 have the
+interior-floor matrix ``A_1 = A_2`` and floor N the top-floor ``A_3``, with
+``B_i = [0; -1.667e-4]``, ``E_i = [0; -1]``.  Because identical floors give
+identical LMI blocks, the fast one-shot formulation keeps only the distinct ones;
+``--distinct`` (on by default) also times buildings whose floor stiffnesses are
+all different (every block distinct), which is the honest worst case.
+
+Usage::
+
+    python bench/bench_design_3_4.py --sizes 3 10 30 100 300 [--naive-up-to 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from decosim.design.model import SubsystemModel
+from decosim.design.state_feedback import alg_3_2, alg_3_4
+
+B = np.array([[0.0], [-1.667e-4]])
+E = np.array([[0.0], [-1.0]])
+A_INTERIOR = np.array([[0.0, 1.0], [-596.6667, -3.2267]])
+A_TOP = np.array([[0.0, 1.0], [-296.6667, -2.3667]])
+Y_VELOCITY = np.array([[0.0, 1.0]])  # section 3.4.3: Y picks each floor's velocity
+
+
+def building(n_floors: int, distinct: bool, seed: int = 0) -> list[SubsystemModel]:
+    """Subsystems of an ``n_floors`` building (optionally all floors different)."""
+    rng = np.random.default_rng(seed)
+    subs = []
+    for i in range(n_floors):
+        A = (A_INTERIOR if i < n_floors - 1 else A_TOP).copy()
+        if distinct:
+            A[1, 0] *= 1.0 + 0.2 * rng.random()  # floor stiffness varies by up to 20 %
+        subs.append(SubsystemModel(str(i + 1), A, B, E=E))
+    return subs
+
+
+def timed(fn, *args, **kwargs):
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    return time.perf_counter() - t0, out
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[3, 10, 30, 100, 300])
+    parser.add_argument(
+        "--no-distinct", action="store_true", help="only the building with identical floors"
+    )
+    parser.add_argument(
+        "--naive-up-to",
+        type=int,
+        default=30,
+        help="also time the naive printed-matrix formulation for N up to this size",
+    )
+    args = parser.parse_args(argv)
+
+    kinds = [("identical", False)] + ([] if args.no_distinct else [("distinct", True)])
+    header = (
+        f"{'floors':>6} {'kind':>9} {'one-shot s':>10} {'blocks':>6} {'per-sub s':>9} "
+        f"{'naive s':>8} {'eps+kN+kP':>12} {'max Re eig':>10}"
+    )
+    print("Algorithm 3-4 (one shot, fast exact formulation) vs Algorithm 3-2 (per subsystem)")
+    print(header)
+    print("-" * len(header))
+    for n in args.sizes:
+        for kind, distinct in kinds:
+            subs = building(n, distinct)
+            t_one, res = timed(alg_3_4, subs)
+            t_per, _ = timed(alg_3_2, subs, Y=Y_VELOCITY)
+            naive = "-"
+            if n <= args.naive_up_to:
+                t_naive, res_naive = timed(alg_3_4, subs, formulation="full")
+                naive = f"{t_naive:8.3f}"
+                a = sum(res[0].objective.values())
+                b = sum(res_naive[0].objective.values())
+                if abs(a - b) > 1e-4 * abs(b):
+                    naive += "!"  # objective mismatch (should not happen)
+            obj = sum(res[0].objective.values())
+            worst = float(np.max(res[0].info["closed_loop_eigs_full"].real))
+            print(
+                f"{n:6d} {kind:>9} {t_one:10.3f} {res[0].info['distinct_blocks']:6d} "
+                f"{t_per:9.3f} {naive:>8} {obj:12.6f} {worst:10.4f}"
+            )
+
+
+if __name__ == "__main__":
+    main()
