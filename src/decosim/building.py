@@ -130,7 +130,7 @@ def building_system(
         above = 0.0
         for i in range(n_floors, 0, -1):
             bounds = {"beta_z": (above + 30.86) / mass if i < n_floors else 0.0,
-                      "matched_bar": 30.86, "K_max": 0.7, "safety": 2.0}
+                      "matched_bar": 30.86, "K_max": 0.7, "safety": 3.0}
             mus[i] = {"d_bar": "peak:ground", **bounds}
             above = mu_from_bounds([[0.0], [-1.0 / mass]], [[0.0], [-1.0]], d_bar=pga, **bounds)[0]
     elif controllers and ismc != "thesis":

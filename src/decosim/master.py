@@ -158,7 +158,7 @@ class Master:
         for i, name in enumerate(step_names):
             stepped_before[name] = set() if jacobi else set(step_names[:i])
         src_unit = np.empty(graph.size, dtype=object)
-        for u in graph.units:
+        for u in self.units:
             src_unit[graph.out_slices[u.name]] = u.name
         units_by_name = {u.name: u for u in self.units}
         plans = {}
