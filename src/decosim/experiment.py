@@ -21,7 +21,6 @@ import pandas as pd
 
 from decosim.assembly import assemble
 from decosim.errors import SimulationError
-from decosim.fmu_unit import FmuUnit
 from decosim.master import Master
 from decosim.results import RunResult, building_metrics, to_frame
 from decosim.system import SystemSpec
@@ -91,12 +90,7 @@ def run_system(
 
         bar = tqdm(total=len(selected) * system.n_steps, unit="step", unit_scale=True, leave=True)
     try:
-        base_params = {u.name: dict(u.parameters) for u in asm.units if isinstance(u, FmuUnit)}
         for i, case in enumerate(selected):
-            for u in asm.units:
-                if isinstance(u, FmuUnit):
-                    u.parameters = dict(base_params[u.name])
-                    u.set_parameters(case.parameters.get(u.name, {}))
             if bar is not None:
                 bar.set_description(case.name)
             done = [0]

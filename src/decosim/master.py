@@ -87,6 +87,10 @@ class Master:
         self.record = None if record is None else tuple(record)
         # check the full wiring once, with every unit enabled
         self.graph = build_graph(self.units, self.connections)
+        # start values as configured; a case's parameters apply on top, per run
+        self._base_parameters = {
+            u.name: dict(u.parameters) for u in self.units if hasattr(u, "set_parameters")
+        }
 
     def _record_index(self, graph: Graph) -> tuple[list[str], np.ndarray]:
         if self.record is None:
@@ -117,8 +121,7 @@ class Master:
         stop : float
             End time; must be a whole number of steps after ``t0``.
         case : CaseSpec, optional
-            Disabled components and faults of this run (parameters are applied
-            by the caller before).
+            Parameter overrides, disabled components and faults of this run.
         faults : sequence of FaultSpec
             Extra faults (e.g. the system-wide ones).
         progress : callable, optional
@@ -134,6 +137,13 @@ class Master:
         if n_steps < 1 or abs(n_steps * h - (stop - t0)) > 1e-9 * max(1.0, abs(stop)):
             raise ConfigError(f"stop time {stop} is not a whole number of steps {h} after {t0}")
         case = case or CaseSpec("nominal")
+        unknown = set(case.parameters) - set(self._base_parameters)
+        if unknown:
+            raise ConfigError(f"{case.where or case.name}: parameters for {sorted(unknown)}, which take none")
+        for u in self.units:
+            if u.name in self._base_parameters:
+                u.parameters = dict(self._base_parameters[u.name])  # type: ignore[attr-defined]
+                u.set_parameters(case.parameters.get(u.name, {}))  # type: ignore[attr-defined]
         graph = build_graph(self.units, self.connections, case.disable)
         names, rec_idx = self._record_index(graph)
         all_faults = tuple(faults) + tuple(case.faults)

@@ -1,0 +1,188 @@
+"""Actuator-fault manipulators, alone and inside the master."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from decosim.errors import ConfigError
+from decosim.faults import make_manipulator
+from decosim.master import Master
+from decosim.system import CaseSpec, ConnectionSpec, FaultSpec
+from decosim.units import PythonUnit
+
+H = 0.1
+
+
+class Ramp(PythonUnit):
+    """``y(t_k) = 10 + k`` (a state advanced by one per step)."""
+
+    inputs = ()
+    outputs = ("y",)
+    feedthrough = {"y": ()}
+
+    def initialize(self, t0: float, t_stop: float) -> None:
+        super().initialize(t0, t_stop)
+        self.s = 10.0
+
+    def output(self, t: float, u: np.ndarray) -> np.ndarray:
+        return np.array([self.s])
+
+    def update(self, t: float, h: float, u: np.ndarray) -> None:
+        self.s += 1.0
+
+
+class Sink(PythonUnit):
+    """Direct feedthrough ``y = u``; logs the input each step is taken with."""
+
+    inputs = ("u",)
+    outputs = ("y",)
+    feedthrough = {"y": ("u",)}
+
+    def initialize(self, t0: float, t_stop: float) -> None:
+        super().initialize(t0, t_stop)
+        self.used: list[float] = []
+
+    def output(self, t: float, u: np.ndarray) -> np.ndarray:
+        return np.array([u[0]])
+
+    def update(self, t: float, h: float, u: np.ndarray) -> None:
+        self.used.append(float(u[0]))
+
+
+# -- the manipulators alone --------------------------------------------------------
+def test_step_fault_scales_only_inside_start_stop() -> None:
+    m = make_manipulator(FaultSpec("p.u", "step", start=1.0, stop=2.0, K=0.7))
+    assert m(0.0, 10.0) == 10.0
+    assert m(0.999, 10.0) == 10.0
+    assert m(1.0, 10.0) == pytest.approx(3.0)  # (1 - 0.7) * 10
+    assert m(1.5, -4.0) == pytest.approx(-1.2)
+    assert m(1.999, 10.0) == pytest.approx(3.0)
+    assert m(2.0, 10.0) == 10.0  # stop is excluded
+    assert m(5.0, 10.0) == 10.0
+
+
+def test_step_failure_and_open_end() -> None:
+    m = make_manipulator(FaultSpec("p.u", "step", start=0.5, K=1.0))
+    assert m(0.4, 7.0) == 7.0
+    assert m(0.5, 7.0) == 0.0
+    assert m(1e6, 7.0) == 0.0
+
+
+def test_fault_start_on_grid_point_computed_as_k_times_h() -> None:
+    # 0.3 is not exactly 3 * 0.1 in floating point; the fault must still start there
+    m = make_manipulator(FaultSpec("p.u", "step", start=0.3, stop=0.6, K=0.5))
+    assert 3 * 0.1 != 0.3
+    assert m(3 * 0.1, 2.0) == pytest.approx(1.0)
+    assert m(6 * 0.1, 2.0) == 2.0
+
+
+def test_stuck_holds_value_at_start() -> None:
+    m = make_manipulator(FaultSpec("p.u", "stuck", start=1.0, stop=3.0))
+    assert m(0.5, 1.0) == 1.0
+    assert m(1.0, 42.0) == 42.0
+    assert m(1.5, -3.0) == 42.0
+    assert m(2.9, 100.0) == 42.0
+    assert m(3.0, 5.0) == 5.0  # released at stop
+    m.reset()
+    assert m(1.0, 8.0) == 8.0  # a new run holds its own value
+
+
+def test_noise_uniform_in_interval_and_reproducible() -> None:
+    spec = FaultSpec("p.u", "noise", start=0.0, stop=math.inf, low=0.0, high=8000.0, seed=7)
+    m = make_manipulator(spec)
+    draws = np.array([m(0.1 * k, 123.0) for k in range(5000)])
+    assert np.all((draws >= 0.0) & (draws <= 8000.0))
+    assert np.all(draws != 123.0)
+    # uniform on [0, 8000]: mean 4000, std 8000/sqrt(12) = 2309; 5000 samples
+    assert draws.mean() == pytest.approx(4000.0, abs=150.0)
+    assert draws.std() == pytest.approx(8000.0 / math.sqrt(12.0), rel=0.05)
+    assert draws.min() < 100.0 and draws.max() > 7900.0
+    # same seed, same stream (independent of this manipulator object)
+    again = np.array([make_manipulator(spec)(0.1 * k, 0.0) for k in range(1)])
+    assert again[0] == draws[0]
+    rng = np.random.default_rng(7)
+    np.testing.assert_allclose(draws[:10], rng.uniform(0.0, 8000.0, 10))
+    # reset restarts the stream
+    m.reset()
+    np.testing.assert_array_equal([m(0.1 * k, 0.0) for k in range(10)], draws[:10])
+    # another seed, another stream
+    other = make_manipulator(FaultSpec("p.u", "noise", low=0.0, high=8000.0, seed=8))
+    assert other(0.0, 0.0) != draws[0]
+
+
+def test_noise_outside_interval_passes_value() -> None:
+    m = make_manipulator(FaultSpec("p.u", "noise", start=10.0, stop=12.0, low=-1.0, high=1.0))
+    assert m(9.9, 55.0) == 55.0
+    assert -1.0 <= m(11.0, 55.0) <= 1.0
+    assert m(12.0, 55.0) == 55.0
+
+
+# -- inside the master -------------------------------------------------------------
+def _run(fault: FaultSpec, scheme: str = "gauss-seidel", factor: float = 1.0):
+    sink = Sink("sink")
+    master = Master(
+        [Ramp("src"), sink], [ConnectionSpec("src.y", "sink.u", factor=factor)], H, scheme
+    )
+    res = master.run(1.0, CaseSpec("f", faults=(fault,)))
+    return res, sink
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_master_step_fault_end_to_end(scheme: str) -> None:
+    res, sink = _run(FaultSpec("sink.u", "step", start=0.3, stop=0.7, K=0.7), scheme, 2.0)
+    k = np.arange(11)
+    connected = 2.0 * (10.0 + k)
+    inside = (k >= 3) & (k < 7)
+    expected = np.where(inside, 0.3 * connected, connected)
+    np.testing.assert_allclose(res["sink.u"], expected, rtol=1e-15)
+    np.testing.assert_allclose(res["sink.y"], expected, rtol=1e-15)
+    np.testing.assert_array_equal(res["src.y"], 10.0 + k)  # the source is untouched
+    # the unit steps with the manipulated value: in Jacobi that of t_k; in Gauss-Seidel
+    # the source is stepped first, so the sink steps from t_k with the fault (active at
+    # t_k) applied to the source's new output 2 * (10 + k + 1)
+    ks = k[:-1]
+    gain = np.where((ks >= 3) & (ks < 7), 0.3, 1.0)
+    used = gain * 2.0 * (10.0 + ks + (scheme == "gauss-seidel"))
+    np.testing.assert_allclose(sink.used, used, rtol=1e-15)
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_master_stuck_fault_end_to_end(scheme: str) -> None:
+    res, sink = _run(FaultSpec("sink.u", "stuck", start=0.4, stop=0.8), scheme)
+    k = np.arange(11)
+    expected = np.where((k >= 4) & (k < 8), 14.0, 10.0 + k)
+    np.testing.assert_array_equal(res["sink.u"], expected)
+    # held from the first evaluation at t = 0.4 (the resolved value 14) until 0.8;
+    # outside, Gauss-Seidel steps with the source's new output (see the step test)
+    ks = k[:-1]
+    used = np.where((ks >= 4) & (ks < 8), 14.0, 10.0 + ks + (scheme == "gauss-seidel"))
+    np.testing.assert_array_equal(sink.used, used)
+
+
+def test_master_noise_fault_recorded_values() -> None:
+    res, _ = _run(FaultSpec("sink.u", "noise", start=0.2, low=-5.0, high=5.0, seed=1), "jacobi")
+    u = res["sink.u"]
+    k = np.arange(11)
+    np.testing.assert_array_equal(u[:2], 10.0 + k[:2])
+    assert np.all((u[2:] >= -5.0) & (u[2:] <= 5.0))
+    np.testing.assert_array_equal(res["sink.y"], u)
+    # the master resets the stream: a second run reproduces the first
+    res2, _ = _run(FaultSpec("sink.u", "noise", start=0.2, low=-5.0, high=5.0, seed=1), "jacobi")
+    np.testing.assert_array_equal(res2["sink.u"], u)
+
+
+def test_master_noise_fault_jacobi_unit_steps_with_recorded_value() -> None:
+    res, sink = _run(FaultSpec("sink.u", "noise", low=0.0, high=1.0, seed=3), "jacobi")
+    np.testing.assert_array_equal(sink.used, res["sink.u"][:-1])
+    # one draw per communication point, in stream order
+    np.testing.assert_allclose(res["sink.u"], np.random.default_rng(3).uniform(0.0, 1.0, 11))
+
+
+def test_fault_on_output_or_unconnected_input_is_rejected() -> None:
+    with pytest.raises(ConfigError, match=r"src\.y"):
+        _run(FaultSpec("src.y", "step", K=0.5, where="sys.toml: faults[0]"))
+    with pytest.raises(ConfigError, match=r"faults\[0\]\.target"):
+        _run(FaultSpec("sink.v", "step", K=0.5, where="sys.toml: faults[0]"))
