@@ -1,0 +1,167 @@
+"""``decosim design``: decentralised gains for every subsystem of a system.
+
+Subsystems are the plants that an ``ismc`` controller drives (its ``plant``,
+``input``, ``disturbance`` and ``linearize_parameters``), or else every FMU
+with an input ``u``. Their nominal models and the known interconnections come
+from linearising the FMUs and closing the plant-to-plant connections
+(:mod:`decosim.linear_system`); nothing is typed in twice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from decosim.assembly import assemble
+from decosim.design.model import InterconnectedModel, SubsystemModel
+from decosim.design.registry import algorithm
+from decosim.errors import ConfigError
+from decosim.linear_system import linear_system
+from decosim.system import SystemSpec
+
+__all__ = ["design_system", "format_table", "run_design"]
+
+
+def _subsystem_specs(system: SystemSpec) -> list[dict[str, Any]]:
+    specs = []
+    for c in system.components:
+        if c.type == "ismc":
+            o = c.options
+            dist = o.get("disturbance", ())
+            specs.append(
+                {
+                    "plant": o["plant"],
+                    "controller": c.name,
+                    "input": o.get("input", "u"),
+                    "disturbance": [dist] if isinstance(dist, str) else list(dist),
+                    "linearize": dict(o.get("linearize_parameters", {})),
+                    "design_options": dict(o.get("design_options", {})),
+                }
+            )
+    return specs
+
+
+def design_system(system: SystemSpec, alg: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Design Algorithm ``alg`` for every subsystem of ``system``.
+
+    Returns
+    -------
+    dict
+        ``{"algorithm", "subsystems": {plant: DesignResult.to_dict()},
+        "interconnected_eigs", "interconnected_max_real", "notes", "seconds"}``.
+    """
+    func = algorithm(alg, where="--algorithm")
+    asm = assemble(
+        SystemSpec(
+            name=system.name,
+            step=system.step,
+            stop=system.stop,
+            components=tuple(c for c in system.components if c.type != "ismc"),
+            connections=tuple(
+                c for c in system.connections
+                if system.component(c.src_parts[0]).type != "ismc"
+                and system.component(c.dst_parts[0]).type != "ismc"
+            ),
+            source=system.source,
+        )
+    )
+    units = {u.name: u for u in asm.units}
+    specs = _subsystem_specs(system)
+    if not specs:
+        specs = [
+            {"plant": n, "controller": None, "input": "u", "disturbance": [], "linearize": {},
+             "design_options": {}}
+            for n, u in units.items()
+            if "u" in getattr(u, "inputs", ()) and hasattr(u, "model_description")
+        ]
+    if not specs:
+        raise ConfigError(f"{system.source or system.name}: no subsystem to design (no ismc controller, "
+                          "no FMU with an input 'u')")
+    lin = linear_system(system, {s["plant"]: units[s["plant"]] for s in specs},
+                        overrides={s["plant"]: s["linearize"] for s in specs})
+    model = lin.interconnected(
+        {s["plant"]: s["input"] for s in specs},
+        {s["plant"]: s["disturbance"] for s in specs if s["disturbance"]},
+    )
+    notes = []
+    first = next(iter(inspect.signature(func).parameters))
+    needs_c = func.__module__.rsplit(".", 1)[-1] in ("observer", "output_feedback", "dynamic_output",
+                                                       "fault_observer")
+    if needs_c:
+        subs = tuple(SubsystemModel(s.name, s.A, s.B, C=np.eye(s.n), E=s.E) for s in model.subsystems)
+        model = InterconnectedModel(subs, model.L, model.Bc)
+        notes.append("no measured outputs given: C_i = I (full state)")
+    opts = dict(specs[0]["design_options"])
+    opts.update(options or {})
+    t0 = time.perf_counter()
+    arg = model if first == "model" else list(model.subsystems)
+    results = func(arg, **opts)
+    seconds = time.perf_counter() - t0
+    out: dict[str, Any] = {"algorithm": alg, "subsystems": {}, "notes": notes, "seconds": seconds}
+    gains = []
+    for s, r in zip(model.subsystems, results, strict=True):
+        out["subsystems"][s.name] = r.to_dict()
+        k = r.gains.get("k")
+        if k is None and "K" in r.gains and alg.startswith("5"):
+            k = np.asarray(r.gains["K"]) @ s.C_or_I
+        gains.append(None if k is None else np.asarray(k, float).reshape(s.m, s.n))
+    if all(g is not None for g in gains):
+        from scipy.linalg import block_diag
+
+        K = block_diag(*gains)
+        if alg in ("3-5", "3-6") and "K" in results[0].info:
+            K = np.asarray(results[0].info["K"], float)
+        eig = np.linalg.eigvals(model.full_A() + model.full_B() @ K)
+        out["interconnected_eigs"] = {"re": eig.real.tolist(), "im": eig.imag.tolist()}
+        out["interconnected_max_real"] = float(eig.real.max())
+    else:
+        notes.append("closed loop of the interconnected model: not formed for this controller type")
+    return out
+
+
+def _fmt(v: Any) -> str:
+    a = np.atleast_1d(np.asarray(v, float))
+    return np.array2string(a, precision=4, separator=", ", max_line_width=60)
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The design table printed by ``decosim design``."""
+    lines = [f"Algorithm {result['algorithm']} — {len(result['subsystems'])} subsystem(s), "
+             f"{result['seconds']:.3f} s"]
+    for note in result["notes"]:
+        lines.append(f"  note: {note}")
+    for name, r in result["subsystems"].items():
+        lines.append(f"\n[{name}] status {r['status']}, strictness margin {r['margin']:.3g}, "
+                     f"solve {r['solve_time']:.3f} s")
+        for g, val in r["gains"].items():
+            lines.append(f"  {g} = {_fmt(val)}   (norm {np.linalg.norm(np.asarray(val, float)):.4g})")
+        if r["objective"]:
+            lines.append("  objective: " + ", ".join(f"{k} = {v:.6g}" for k, v in r["objective"].items()))
+        eig = r["closed_loop_eigs"]
+        if isinstance(eig, dict):
+            ev = np.asarray(eig["re"]) + 1j * np.asarray(eig["im"])
+        else:
+            ev = np.asarray(eig, float)
+        if ev.size:
+            lines.append("  closed-loop eigenvalues: " + ", ".join(f"{e:.4g}" for e in np.atleast_1d(ev)))
+    if "interconnected_max_real" in result:
+        lines.append(f"\ninterconnected linear model with these gains: max Re(eig) = "
+                     f"{result['interconnected_max_real']:.4g}"
+                     + ("  (stable)" if result["interconnected_max_real"] < 0 else "  (NOT stable)"))
+    return "\n".join(lines)
+
+
+def run_design(system: SystemSpec, alg: str, out: str | None, args: argparse.Namespace) -> int:
+    """CLI body of ``decosim design``."""
+    result = design_system(system, alg)
+    print(format_table(result))
+    if out:
+        Path(out).write_text(json.dumps(result, indent=2))
+        print(f"\nwrote {out}")
+    return 0
