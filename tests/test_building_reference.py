@@ -23,7 +23,7 @@ from decosim.system import CaseSpec, parse_system
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "elcentro_1940_ns.csv"
 STOP = 8.0  # s; contains the strong-motion part and the record's peak (2.12 s)
 
-MR = dict(k0=1.8e5, c0=7000.0, alpha0=-30.86, beta=0.08, rho0=0.43)
+MR = {"k0": 1.8e5, "c0": 7000.0, "alpha0": -30.86, "beta": 0.08, "rho0": 0.43}
 
 
 def monolithic(n: int, mode: int, rec, stop: float) -> tuple[np.ndarray, np.ndarray]:
@@ -50,8 +50,16 @@ def monolithic(n: int, mode: int, rec, stop: float) -> tuple[np.ndarray, np.ndar
         return np.concatenate([v, force / m])
 
     t_eval = np.arange(0.0, stop + 1e-12, 1e-3)
-    sol = solve_ivp(rhs, (0.0, stop), np.zeros(2 * n), method="DOP853", t_eval=t_eval,
-                    rtol=1e-10, atol=1e-12, max_step=2e-3)
+    sol = solve_ivp(
+        rhs,
+        (0.0, stop),
+        np.zeros(2 * n),
+        method="DOP853",
+        t_eval=t_eval,
+        rtol=1e-10,
+        atol=1e-12,
+        max_step=2e-3,
+    )
     assert sol.success
     x = sol.y[:n]
     drift = x - np.vstack([np.zeros(len(t_eval)), x[:-1]])
@@ -66,8 +74,7 @@ def record():
 
 
 def cosim(n: int, mode: int, scheme: str = "gauss-seidel", inputs: str = "linear"):
-    table = building_system(n, record=str(SHARED), stop=STOP, step=1e-3, controllers=False,
-                            cases="nominal")
+    table = building_system(n, record=str(SHARED), stop=STOP, step=1e-3, controllers=False, cases="nominal")
     table["simulation"]["scheme"] = scheme
     table["simulation"]["inputs"] = inputs
     for comp in table["components"]:
@@ -75,14 +82,11 @@ def cosim(n: int, mode: int, scheme: str = "gauss-seidel", inputs: str = "linear
             comp["parameters"]["damper_mode"] = mode
     system = parse_system(table)
     asm = assemble(system)
-    with Master(asm.units, system.connections, system.step, system.scheme, None,
-                system.inputs) as master:
+    with Master(asm.units, system.connections, system.step, system.scheme, None, system.inputs) as master:
         return master.run(system.stop, CaseSpec("check"))
 
 
-@pytest.mark.parametrize(
-    ("n", "scheme"), [(3, "gauss-seidel"), (10, "gauss-seidel"), (3, "jacobi")]
-)
+@pytest.mark.parametrize(("n", "scheme"), [(3, "gauss-seidel"), (10, "gauss-seidel"), (3, "jacobi")])
 @pytest.mark.parametrize("mode", [0, 1], ids=["none", "passive"])
 def test_cosim_matches_monolithic_max_drift(n: int, scheme: str, mode: int, record, floor_fmu) -> None:
     res = cosim(n, mode, scheme)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import pytest
 
@@ -25,7 +27,9 @@ A_344 = [
     [0, 0, 0, 0, 0, 1],
     [0, 0, 266.6667, 1.2000, -296.6667, -2.3667],
 ]
-B_344 = np.array([[0, 0, 0], [-1.667, 1.667, 0], [0, 0, 0], [0, -1.667, 1.667], [0, 0, 0], [0, 0, -1.667]]) * 1e-4
+B_344 = (
+    np.array([[0, 0, 0], [-1.667, 1.667, 0], [0, 0, 0], [0, -1.667, 1.667], [0, 0, 0], [0, 0, -1.667]]) * 1e-4
+)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +55,7 @@ def test_nominal_model_from_fmus_matches_thesis(linear3) -> None:
     # the hysteresis column T_i = [0; 0.0051] (R3.3) is the damper force's alpha0 channel
     m = linear3.models["floor1"]
     assert m.D[m.outputs.index("f"), m.inputs.index("u")] == pytest.approx(1.0, rel=1e-6)
-    assert 30.86 / 6000 == pytest.approx(0.0051, abs=1e-4)
+    assert pytest.approx(0.0051, abs=1e-4) == 30.86 / 6000
 
 
 class MassPlant(PythonUnit):
@@ -59,9 +63,9 @@ class MassPlant(PythonUnit):
 
     inputs = ("u",)
     outputs = ("x", "v")
-    feedthrough = {"x": (), "v": ()}
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"x": (), "v": ()}
 
-    def __init__(self, name: str, d) -> None:  # noqa: ANN001
+    def __init__(self, name: str, d) -> None:
         self.d = d
         super().__init__(name)
 

@@ -65,6 +65,29 @@ def _float(value: Any, where: str) -> float:
     return float(value)
 
 
+def _gains_from_file(value: Any, controller: str, plant: str, system: SystemSpec, where: str) -> np.ndarray:
+    """``k`` of a ``decosim design --out`` file (by plant) or a run's ``gains.json`` (by controller)."""
+    import json
+
+    path = Path(str(value))
+    if not path.is_absolute():
+        path = system.base_dir / path
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{where}.gains_from: cannot read {path} ({exc.strerror})") from exc
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{where}.gains_from: {path} is not JSON ({exc})") from exc
+    if controller in data and "k" in data[controller]:
+        return np.asarray(data[controller]["k"], float)
+    sub = data.get("subsystems", {}).get(plant)
+    if sub is None or "k" not in sub.get("gains", {}):
+        raise ConfigError(
+            f"{where}.gains_from: {path} has no gain 'k' for controller {controller!r} or subsystem {plant!r}"
+        )
+    return np.asarray(sub["gains"]["k"], float)
+
+
 def _design_ismc(
     spec: ComponentSpec, system: SystemSpec, units: Mapping[str, Unit]
 ) -> tuple[IsmcController, dict[str, Any]]:
@@ -96,8 +119,17 @@ def _design_ismc(
 
     # linear gain ---------------------------------------------------------------
     if "gains" in o:
-        k = np.asarray(o["gains"], float).reshape(B.shape[1], A.shape[0])
+        try:
+            k = np.asarray(o["gains"], float).reshape(B.shape[1], A.shape[0])
+        except ValueError as exc:
+            raise ConfigError(
+                f"{w}.gains: expected a {B.shape[1]}x{A.shape[0]} matrix, got {o['gains']!r}"
+            ) from exc
         record["design"] = {"algorithm": "given"}
+    elif "gains_from" in o:
+        k = _gains_from_file(o["gains_from"], spec.name, plant.name, system, w)
+        k = k.reshape(B.shape[1], A.shape[0])
+        record["design"] = {"algorithm": "file", "file": str(o["gains_from"])}
     else:
         alg = str(o.get("design", "3-2"))
         from decosim.design import registry

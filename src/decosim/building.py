@@ -129,8 +129,12 @@ def building_system(
         pga = load_record(record, scale=scale).peak
         above = 0.0
         for i in range(n_floors, 0, -1):
-            bounds = {"beta_z": (above + 30.86) / mass if i < n_floors else 0.0,
-                      "matched_bar": 30.86, "K_max": 0.7, "safety": 3.0}
+            bounds = {
+                "beta_z": (above + 30.86) / mass if i < n_floors else 0.0,
+                "matched_bar": 30.86,
+                "K_max": 0.7,
+                "safety": 3.0,
+            }
             mus[i] = {"d_bar": "peak:ground", **bounds}
             above = mu_from_bounds([[0.0], [-1.0 / mass]], [[0.0], [-1.0]], d_bar=pga, **bounds)[0]
     elif controllers and ismc != "thesis":
@@ -175,8 +179,7 @@ def building_system(
                 case["disable"] = list(ctrls)
             if faulty:
                 case["faults"] = [
-                    {"target": f"floor{f}.u", "kind": "step", "K": K, "start": fault_start}
-                    for f in faulty
+                    {"target": f"floor{f}.u", "kind": "step", "K": K, "start": fault_start} for f in faulty
                 ]
             case_list.append(case)
     return {

@@ -10,7 +10,7 @@ from pathlib import Path
 __all__ = ["main"]
 
 
-def _system(target: str):  # noqa: ANN202
+def _system(target: str):
     from decosim.examples import EXAMPLES, example
     from decosim.system import load_system
 
@@ -24,7 +24,7 @@ def _system(target: str):  # noqa: ANN202
     return load_system(path)
 
 
-def _metrics_table(metrics) -> str:  # noqa: ANN001
+def _metrics_table(metrics) -> str:
     import pandas as pd
 
     m = metrics.copy()
@@ -45,15 +45,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     system = _system(args.system)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{system.name}-{stamp}"
-    print(f"decosim: running {system.name} ({len(system.cases)} case(s), {system.n_steps} steps "
-          f"of {system.step:g} s) -> {out}")
-    res = run_system(system, out, cases=args.case, figures=not args.no_figures,
-                     progress=not args.no_progress)
+    print(
+        f"decosim: running {system.name} ({len(system.cases)} case(s), {system.n_steps} steps "
+        f"of {system.step:g} s) -> {out}"
+    )
+    res = run_system(system, out, cases=args.case, figures=not args.no_figures, progress=not args.no_progress)
     if res.metrics is not None:
         print("\nMaximum responses per case and floor (cf. thesis Table 3-1, Figs. 3-10 … 3-16):")
         print(_metrics_table(res.metrics))
-    print(f"\nwrote {out}/results.parquet, gains.json" + (", metrics.csv" if res.metrics is not None else "")
-          + (f", {len(res.figures)} figures in figures/" if res.figures else ""))
+    print(
+        f"\nwrote {out}/results.parquet, gains.json"
+        + (", metrics.csv" if res.metrics is not None else "")
+        + (f", {len(res.figures)} figures in figures/" if res.figures else "")
+    )
     return 0
 
 
@@ -69,8 +73,12 @@ def cmd_new(args: argparse.Namespace) -> int:
     from decosim.building import building_system, building_toml
 
     table = building_system(
-        args.floors, record=args.record, stop=args.stop, step=args.step,
-        controllers=not args.no_controllers, name=args.name or f"building-{args.floors}",
+        args.floors,
+        record=args.record,
+        stop=args.stop,
+        step=args.step,
+        controllers=not args.no_controllers,
+        name=args.name or f"building-{args.floors}",
     )
     text = building_toml(table)
     if args.output in (None, "-"):

@@ -64,7 +64,8 @@ def design_system(system: SystemSpec, alg: str, options: dict[str, Any] | None =
             stop=system.stop,
             components=tuple(c for c in system.components if c.type != "ismc"),
             connections=tuple(
-                c for c in system.connections
+                c
+                for c in system.connections
                 if system.component(c.src_parts[0]).type != "ismc"
                 and system.component(c.dst_parts[0]).type != "ismc"
             ),
@@ -75,24 +76,39 @@ def design_system(system: SystemSpec, alg: str, options: dict[str, Any] | None =
     specs = _subsystem_specs(system)
     if not specs:
         specs = [
-            {"plant": n, "controller": None, "input": "u", "disturbance": [], "linearize": {},
-             "design_options": {}}
+            {
+                "plant": n,
+                "controller": None,
+                "input": "u",
+                "disturbance": [],
+                "linearize": {},
+                "design_options": {},
+            }
             for n, u in units.items()
             if "u" in getattr(u, "inputs", ()) and hasattr(u, "model_description")
         ]
     if not specs:
-        raise ConfigError(f"{system.source or system.name}: no subsystem to design (no ismc controller, "
-                          "no FMU with an input 'u')")
-    lin = linear_system(system, {s["plant"]: units[s["plant"]] for s in specs},
-                        overrides={s["plant"]: s["linearize"] for s in specs})
+        raise ConfigError(
+            f"{system.source or system.name}: no subsystem to design (no ismc controller, "
+            "no FMU with an input 'u')"
+        )
+    lin = linear_system(
+        system,
+        {s["plant"]: units[s["plant"]] for s in specs},
+        overrides={s["plant"]: s["linearize"] for s in specs},
+    )
     model = lin.interconnected(
         {s["plant"]: s["input"] for s in specs},
         {s["plant"]: s["disturbance"] for s in specs if s["disturbance"]},
     )
     notes = []
     first = next(iter(inspect.signature(func).parameters))
-    needs_c = func.__module__.rsplit(".", 1)[-1] in ("observer", "output_feedback", "dynamic_output",
-                                                       "fault_observer")
+    needs_c = func.__module__.rsplit(".", 1)[-1] in (
+        "observer",
+        "output_feedback",
+        "dynamic_output",
+        "fault_observer",
+    )
     if needs_c:
         subs = tuple(SubsystemModel(s.name, s.A, s.B, C=np.eye(s.n), E=s.E) for s in model.subsystems)
         model = InterconnectedModel(subs, model.L, model.Bc)
@@ -132,13 +148,17 @@ def _fmt(v: Any) -> str:
 
 def format_table(result: dict[str, Any]) -> str:
     """The design table printed by ``decosim design``."""
-    lines = [f"Algorithm {result['algorithm']} — {len(result['subsystems'])} subsystem(s), "
-             f"{result['seconds']:.3f} s"]
+    lines = [
+        f"Algorithm {result['algorithm']} — {len(result['subsystems'])} subsystem(s), "
+        f"{result['seconds']:.3f} s"
+    ]
     for note in result["notes"]:
         lines.append(f"  note: {note}")
     for name, r in result["subsystems"].items():
-        lines.append(f"\n[{name}] status {r['status']}, strictness margin {r['margin']:.3g}, "
-                     f"solve {r['solve_time']:.3f} s")
+        lines.append(
+            f"\n[{name}] status {r['status']}, strictness margin {r['margin']:.3g}, "
+            f"solve {r['solve_time']:.3f} s"
+        )
         for g, val in r["gains"].items():
             lines.append(f"  {g} = {_fmt(val)}   (norm {np.linalg.norm(np.asarray(val, float)):.4g})")
         if r["objective"]:
@@ -151,9 +171,11 @@ def format_table(result: dict[str, Any]) -> str:
         if ev.size:
             lines.append("  closed-loop eigenvalues: " + ", ".join(f"{e:.4g}" for e in np.atleast_1d(ev)))
     if "interconnected_max_real" in result:
-        lines.append(f"\ninterconnected linear model with these gains: max Re(eig) = "
-                     f"{result['interconnected_max_real']:.4g}"
-                     + ("  (stable)" if result["interconnected_max_real"] < 0 else "  (NOT stable)"))
+        lines.append(
+            f"\ninterconnected linear model with these gains: max Re(eig) = "
+            f"{result['interconnected_max_real']:.4g}"
+            + ("  (stable)" if result["interconnected_max_real"] < 0 else "  (NOT stable)")
+        )
     return "\n".join(lines)
 
 

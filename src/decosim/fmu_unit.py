@@ -122,8 +122,7 @@ class FmuUnit(Unit):
                 ok = isinstance(value, str)
             if not ok:
                 raise ConfigError(
-                    f"{self.where}: parameter {key!r} of {self.path.name} expects a "
-                    f"{var.type}, got {value!r}"
+                    f"{self.where}: parameter {key!r} of {self.path.name} expects a {var.type}, got {value!r}"
                 )
             self.parameters[key] = value
 
@@ -147,7 +146,7 @@ class FmuUnit(Unit):
         self._der_order = (fmi2Integer * n)(*([1] * n))
 
     # -- lifecycle -----------------------------------------------------------------
-    def _call(self, what: str, func, *args) -> Any:  # noqa: ANN001
+    def _call(self, what: str, func, *args) -> Any:
         try:
             return func(*args)
         except FMICallException as exc:

@@ -104,8 +104,7 @@ def build_graph(
         for inst, field_ in ((si, "from"), (di, "to")):
             if inst not in by_name:
                 raise ConfigError(
-                    f"{c.where}.{field_}: unknown component {inst!r} "
-                    f"(components: {', '.join(by_name)})"
+                    f"{c.where}.{field_}: unknown component {inst!r} (components: {', '.join(by_name)})"
                 )
         if sv not in by_name[si].outputs:
             raise ConfigError(f"{c.where}.from: {_describe(by_name[si], sv, 'output')}")
@@ -198,7 +197,7 @@ def _cycle(remaining: list[tuple[str, str]], deps: Mapping) -> str:
     while True:
         nxt = next(iter(d for d in deps[node] if d in rem))
         if nxt in seen:
-            cyc = path[seen[nxt] :] + [nxt]
+            cyc = [*path[seen[nxt] :], nxt]
             return " -> ".join(f"{a}.{b}" for a, b in reversed(cyc))
         seen[nxt] = len(path)
         path.append(nxt)

@@ -84,7 +84,9 @@ class LinearSystem:
             if disturbance and p in disturbance:
                 E = self.input_columns([f"{p}.{d}" for d in disturbance[p]])[blk]
             subs.append(
-                SubsystemModel(p, self.A[blk, blk], self.input_columns([f"{p}.{control_inputs[p]}"])[blk], E=E)
+                SubsystemModel(
+                    p, self.A[blk, blk], self.input_columns([f"{p}.{control_inputs[p]}"])[blk], E=E
+                )
             )
         B_full = self.input_columns(cols)
         return InterconnectedModel.from_blocks(subs, self.A, B_full)
@@ -116,7 +118,9 @@ def linear_system(
         params = dict(u.parameters)
         params.update((overrides or {}).get(u.name, {}))
         st = state_names(u.model_description)
-        models[u.name] = linearize_fmu(u.path, states=st, inputs=u.inputs, outputs=u.outputs, parameters=params)
+        models[u.name] = linearize_fmu(
+            u.path, states=st, inputs=u.inputs, outputs=u.outputs, parameters=params
+        )
     states = tuple(f"{p}.{s}" for p, m in models.items() for s in m.states)
     outs = tuple(f"{p}.{o}" for p, m in models.items() for o in m.outputs)
     ins_all = tuple(f"{p}.{i}" for p, m in models.items() for i in m.inputs)

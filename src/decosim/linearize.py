@@ -1,7 +1,16 @@
 """Linear model of a Co-Simulation FMU at an operating point, from the FMU itself.
 
-FMI 2.0 Co-Simulation gives no access to derivatives, so the model is obtained
-from the FMU's own step map: every state start value (``initial="exact"``
+Two methods (``method="auto"`` picks the first that applies):
+
+``"directional"``
+    The FMU provides ``fmi2GetDirectionalDerivative`` (``providesDirectionalDerivative``)
+    and lists its state derivatives in ModelStructure/Derivatives: the columns of
+    ``[[A, B], [C, D]]`` are the directional derivatives of the derivatives and
+    outputs along each state and input, at the operating point (exact).
+
+``"differences"``
+    Any CS FMU whose states have settable start values: the model is obtained
+    from the FMU's own step map. Every state start value (``initial="exact"``
 variables) and every input is perturbed by ``±delta`` around the operating
 point, the FMU is reset, initialised and stepped once over a short ``h``
 (central differences). That gives the discrete map
@@ -12,6 +21,8 @@ finite-difference error at the default ``h``).
 """
 
 from __future__ import annotations
+
+import contextlib
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -74,6 +85,7 @@ def linearize_fmu(
     operating_point: Mapping[str, float] | None = None,
     h: float = 1e-4,
     delta: float = 1e-6,
+    method: str = "auto",
 ) -> LinearModel:
     """Linearise an FMI 2.0 CS FMU by central differences of its step map.
 
@@ -95,6 +107,10 @@ def linearize_fmu(
         Step over which the step map is taken [s].
     delta : float
         Perturbation (scaled by ``1 + |value|``).
+    method : {"auto", "directional", "differences"}
+        See the module docstring. Note the two differ where the model is not
+        differentiable (e.g. ``sign(x)`` at ``x = 0``: the directional
+        derivative takes its derivative as 0, differences see the jump).
 
     Returns
     -------
@@ -119,6 +135,18 @@ def linearize_fmu(
     op = dict(operating_point or {})
     x0 = np.array([op.get(s, by_name[s].start or 0.0) for s in states], dtype=float)
     u0 = np.array([op.get(i, by_name[i].start or 0.0) for i in inputs], dtype=float)
+
+    ders = {
+        u.variable.derivative.name: u.variable.name
+        for u in md.derivatives
+        if u.variable.derivative is not None
+    }
+    can_dd = bool(md.coSimulation.providesDirectionalDerivative) and all(s_ in ders for s_ in states)
+    if method not in ("auto", "directional", "differences"):
+        raise ConfigError(f"linearize: method must be auto, directional or differences, got {method!r}")
+    if method == "directional" and not can_dd:
+        raise ConfigError(f"{path}: the FMU provides no directional derivatives for states {states}")
+    use_dd = can_dd and method != "differences"
 
     fmu = FMU2Slave(
         guid=md.guid,
@@ -155,6 +183,14 @@ def linearize_fmu(
             return np.array(fmu.getReal([vr[s] for s in states])), y
 
         n, m, p = len(states), len(inputs), len(outputs)
+        if use_dd:
+            _op_only(fmu, by_name, parameters, vr, states, x0, inputs, u0)
+            unknown = [vr[ders[s_]] for s_ in states] + [vr[o] for o in outputs]
+            known = [vr[s_] for s_ in states] + [vr[i] for i in inputs]
+            jac = np.column_stack([fmu.getDirectionalDerivative(unknown, [kv], [1.0]) for kv in known])
+            A, B = jac[:n, :n], jac[:n, n:]
+            C, D = jac[n:, :n], jac[n:, n:]
+            return LinearModel(A, B, C, D, states, inputs, outputs)
         phi = np.zeros((n, n + m))
         cd = np.zeros((p, n + m))
         z0 = np.concatenate([x0, u0])
@@ -170,10 +206,8 @@ def linearize_fmu(
     except FMICallException as exc:
         raise FmuError(f"{path}: linearize: {exc}") from exc
     finally:
-        try:
+        with contextlib.suppress(FMICallException):
             fmu.terminate()
-        except FMICallException:
-            pass
         fmu.freeInstance()
     aug = np.zeros((n + m, n + m))
     aug[:n] = phi
@@ -185,3 +219,21 @@ def linearize_fmu(
     for M in (A, B, C, D):
         M[np.abs(M) < 1e-9 * max(1.0, np.abs(M).max(initial=0.0))] = 0.0
     return LinearModel(A, B, C, D, states, inputs, outputs)
+
+
+def _op_only(fmu, by_name, parameters, vr, states, x0, inputs, u0) -> None:
+    """Initialise ``fmu`` at the operating point without stepping."""
+    fmu.setupExperiment(startTime=0.0)
+    for key, value in (parameters or {}).items():
+        var = by_name[key]
+        if var.type == "Integer":
+            fmu.setInteger([var.valueReference], [int(value)])
+        elif var.type == "Boolean":
+            fmu.setBoolean([var.valueReference], [bool(value)])
+        else:
+            fmu.setReal([var.valueReference], [float(value)])
+    fmu.setReal([vr[s] for s in states], list(x0))
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    if inputs:
+        fmu.setReal([vr[i] for i in inputs], list(u0))

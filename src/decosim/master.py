@@ -150,7 +150,9 @@ class Master:
         manips: dict[str, list[tuple[int, Manipulator]]] = {}
         for f in all_faults:
             if f.target not in graph.slots or f.target.split(".")[0] not in graph.in_slices:
-                raise ConfigError(f"{f.where}.target: {f.target} is not a connected input of an enabled component")
+                raise ConfigError(
+                    f"{f.where}.target: {f.target} is not a connected input of an enabled component"
+                )
             slot = graph.slots[f.target]
             if slot < graph.in_slices[f.target.split(".")[0]].start:
                 raise ConfigError(f"{f.where}.target: {f.target} is an output; faults act on inputs")

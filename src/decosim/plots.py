@@ -16,9 +16,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
 
 __all__ = ["building_figures"]
 
@@ -32,9 +32,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def building_figures(
-    df: pd.DataFrame, metrics: pd.DataFrame, floors: Sequence[str], out: Path
-) -> list[Path]:
+def building_figures(df: pd.DataFrame, metrics: pd.DataFrame, floors: Sequence[str], out: Path) -> list[Path]:
     """Write the building figures into ``out`` and return their paths."""
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []

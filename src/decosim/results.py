@@ -69,7 +69,9 @@ def to_frame(results: Sequence[RunResult]) -> pd.DataFrame:
     return df
 
 
-def building_metrics(df: pd.DataFrame, floors: Sequence[str], controllers: Sequence[str] = ()) -> pd.DataFrame:
+def building_metrics(
+    df: pd.DataFrame, floors: Sequence[str], controllers: Sequence[str] = ()
+) -> pd.DataFrame:
     """Per case and floor: the quantities of Table 3-1 and Figs. 3-10 … 3-16.
 
     Parameters

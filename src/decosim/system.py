@@ -280,7 +280,9 @@ def parse_system(data: Mapping[str, Any], source: Path | None = None) -> SystemS
         raise ConfigError(f"{f}: simulation.inputs must be 'linear' or 'hold', got {inputs!r}")
     extra = set(sim) - {"step", "stop", "scheme", "inputs"}
     if extra:
-        raise ConfigError(f"{f}: simulation: unknown field(s) {sorted(extra)}; allowed step, stop, scheme, inputs")
+        raise ConfigError(
+            f"{f}: simulation: unknown field(s) {sorted(extra)}; allowed step, stop, scheme, inputs"
+        )
 
     comps: list[ComponentSpec] = []
     seen: set[str] = set()

@@ -49,7 +49,7 @@ class Unit(ABC):
     outputs: tuple[str, ...]
     feedthrough: Mapping[str, tuple[str, ...]]
 
-    def bind(self, inputs: Sequence[str]) -> None:  # noqa: B027 - optional hook
+    def bind(self, inputs: Sequence[str]) -> None:
         """Fix which inputs ``set_inputs`` will receive, in that order."""
         self._bound = tuple(inputs)
 

@@ -156,10 +156,8 @@ class IsmcController(PythonUnit):
         self.params = params
         self.inputs = tuple(states)
         sfx = [""] if m == 1 else [str(i + 1) for i in range(m)]
-        self.outputs = tuple(
-            f"{base}{s}" for base in ("u", "sigma", "u_lin", "u_ism") for s in sfx
-        )
-        self.feedthrough = {y: self.inputs for y in self.outputs}
+        self.outputs = tuple(f"{base}{s}" for base in ("u", "sigma", "u_lin", "u_ism") for s in sfx)
+        self.feedthrough = dict.fromkeys(self.outputs, self.inputs)
         self._m = m
         # integral of Eq. 3-5 kept in sigma space: G * int(A x + B k x) = int(M x), M = G A + G B k
         self._M = params.G @ params.A + params.G @ params.B @ params.k

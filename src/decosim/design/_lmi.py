@@ -23,8 +23,8 @@ __all__ = [
     "DEFAULT_MARGIN",
     "DesignResult",
     "as_matrix",
-    "lmi_lt",
     "lmi_gt",
+    "lmi_lt",
     "require_symmetric",
     "solve",
 ]
@@ -135,8 +135,7 @@ def as_matrix(value: Any, name: str, shape: tuple[int | None, int | None] | None
         for axis, want in enumerate(shape):
             if want is not None and arr.shape[axis] != want:
                 raise ConfigError(
-                    f"{name}: expected shape {tuple('*' if s is None else s for s in shape)}, "
-                    f"got {arr.shape}"
+                    f"{name}: expected shape {tuple('*' if s is None else s for s in shape)}, got {arr.shape}"
                 )
     return arr
 
@@ -260,8 +259,7 @@ def solve(
             if getattr(c, "_decosim_block", None) is not None and achieved_margin([c]) < 0
         ]
         raise LmiInfeasibleError(
-            f"Algorithm {algorithm}, {where}: solution violates strict LMI(s) {bad} "
-            f"(margin {margin:.3g})",
+            f"Algorithm {algorithm}, {where}: solution violates strict LMI(s) {bad} (margin {margin:.3g})",
             subsystem,
             status,
         )

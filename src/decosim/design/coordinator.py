@@ -193,9 +193,7 @@ def alg_2(
         Kx = np.linalg.solve(R, sub.B.T @ K)
         F = sub.A - G @ K
         if np.max(np.linalg.eigvals(F).real) >= -margin:
-            raise ConfigError(
-                f"subsystem {sub.name}: local LQR loop has stability margin below {margin}"
-            )
+            raise ConfigError(f"subsystem {sub.name}: local LQR loop has stability margin below {margin}")
         res = sub.A.T @ K + K @ sub.A - K @ G @ K + Q
         rel_res = float(np.max(np.abs(res)) / max(1.0, np.max(np.abs(Q))))
         per.append(
@@ -217,18 +215,14 @@ def alg_2(
         want = (per[i]["Cz"].shape[1], subs[j].n)
         if Lij.shape != want:
             raise ConfigError(f"L[{i},{j}]: expected shape {want}, got {Lij.shape}")
-    comp = compensation_matrices(
-        [p["K"] for p in per], [p["F"] for p in per], [p["Cz"] for p in per], L
-    )
+    comp = compensation_matrices([p["K"] for p in per], [p["F"] for p in per], [p["Cz"] for p in per], L)
     finite: dict[str, Any] = {}
     if horizon is not None:
         if not np.isfinite(horizon) or horizon <= 0:
             raise ConfigError(f"horizon must be > 0, got {horizon!r}")
         t = np.linspace(0.0, float(horizon), int(n_steps))
         finite["t"] = t
-        finite["K_t"] = [
-            riccati_finite_horizon(p["sub"].A, p["sub"].B, p["Q"], p["R"], t) for p in per
-        ]
+        finite["K_t"] = [riccati_finite_horizon(p["sub"].A, p["sub"].B, p["Q"], p["R"], t) for p in per]
     secs = time.perf_counter() - t0
     out = []
     for idx, p in enumerate(per):
@@ -325,11 +319,7 @@ def compensation_rhs(
         G, Ci = d.info["G"], d.info["Cz"]
         z = sum((L[i, j] @ x[j] for j in range(N) if (i, j) in L), np.zeros(Ci.shape[1]))
         back = sum(
-            (
-                L[j, i].T @ design[j].info["Cz"].T @ (Ks[j] @ x[j] + S[j])
-                for j in range(N)
-                if (j, i) in L
-            ),
+            (L[j, i].T @ design[j].info["Cz"].T @ (Ks[j] @ x[j] + S[j]) for j in range(N) if (j, i) in L),
             np.zeros(A.shape[0]),
         )
         out.append(-A.T @ S[i] + Ks[i] @ G @ S[i] - Ks[i] @ Ci @ z - back)
@@ -512,9 +502,7 @@ def hinf_state_feedback(
     )
     cons = [lmi_lt(brl, "bounded real lemma", margin), lmi_gt(X, "X > 0", margin)]
     prob = cp.Problem(cp.Minimize(g), cons)
-    status, mrg, secs = solve(
-        prob, algorithm="2-Hinf", subsystem=None, solver_options=solver_options
-    )
+    status, mrg, secs = solve(prob, algorithm="2-Hinf", subsystem=None, solver_options=solver_options)
     Xv = np.asarray(X.value)
     K = np.asarray(Y.value) @ np.linalg.inv(Xv)
     eigs = np.linalg.eigvals(A + B @ K)

@@ -162,9 +162,7 @@ def _design(
     if one_shot:
         cons = [c for _, pr, _, _ in built for c in pr.constraints]
         problem = cp.Problem(cp.Minimize(built[0][1].objective_expr()), cons)
-        status, mrg, secs = solve(
-            problem, algorithm=alg, subsystem=None, solver_options=solver_options
-        )
+        status, mrg, secs = solve(problem, algorithm=alg, subsystem=None, solver_options=solver_options)
         solved = [(b, status, mrg, secs) for b in built]
     else:
         solved = []
@@ -383,9 +381,7 @@ def pendulum_subsystems(
         A = np.array([[0.0, 1.0], [1.0 - g * a_over_l**2 / (1 + d), 0.0]])
         B = np.zeros((2, 1))
         B[input_row, 0] = g * (1 - d / (1 + d))
-        subs.append(
-            SubsystemModel(str(i + 1), A, B, np.array([[1.0, 0.0]]), np.array([[0.1], [0.1]]))
-        )
+        subs.append(SubsystemModel(str(i + 1), A, B, np.array([[1.0, 0.0]]), np.array([[0.1], [0.1]])))
     return subs
 
 

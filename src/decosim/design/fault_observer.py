@@ -227,9 +227,7 @@ def chou_cheng_subsystems() -> list[SubsystemModel]:
     B = np.array([[0.0], [1.0]])
     E = np.array([[0.1], [0.3]])
     As = ([[0, 1], [-2, 3]], [[0, 1], [2, 2]], [[0, 1], [-4, 5]])
-    return [
-        SubsystemModel(str(i + 1), np.array(A, float), B, np.eye(2), E) for i, A in enumerate(As)
-    ]
+    return [SubsystemModel(str(i + 1), np.array(A, float), B, np.eye(2), E) for i, A in enumerate(As)]
 
 
 ALGORITHMS: dict[str, Callable[..., list[DesignResult]]] = {"7": alg_7}

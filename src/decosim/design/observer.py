@@ -89,9 +89,7 @@ def sliding_data(sub: SubsystemModel) -> dict[str, np.ndarray]:
     """
     A, B, C = sub.A, sub.B, sub.C_or_I
     if np.linalg.matrix_rank(B) < B.shape[1]:
-        raise ConfigError(
-            f"subsystem {sub.name}: B (shape {B.shape}) does not have full column rank"
-        )
+        raise ConfigError(f"subsystem {sub.name}: B (shape {B.shape}) does not have full column rank")
     G = B.T @ np.linalg.pinv(C)
     GCB = G @ C @ B
     if np.linalg.matrix_rank(GCB) < GCB.shape[0] or np.linalg.cond(GCB) > 1e12:
@@ -362,9 +360,7 @@ def _per_subsystem(
     results = []
     for s, d, lam_i in zip(subs, data, lams, strict=True):
         scal = _scalars(conditioned, include_kN)
-        blk = _Block(
-            s, d, lam_i, scal, conditioned, margin, ("4-48", "4-49", "4-50"), "", include_kN
-        )
+        blk = _Block(s, d, lam_i, scal, conditioned, margin, ("4-48", "4-49", "4-50"), "", include_kN)
         problem = cp.Problem(cp.Minimize(_objective(scal)), blk.constraints)
         status, achieved, seconds = solve(
             problem, algorithm=alg, subsystem=s.name, solver_options=solver_options
@@ -416,9 +412,7 @@ def _one_shot(
     cons = [c for b in blocks for c in b.constraints]
     problem = cp.Problem(cp.Minimize(_objective(scal)), cons)
     t0 = time.perf_counter()
-    status, achieved, seconds = solve(
-        problem, algorithm=alg, subsystem=None, solver_options=solver_options
-    )
+    status, achieved, seconds = solve(problem, algorithm=alg, subsystem=None, solver_options=solver_options)
     obj = _objective_values(scal, blocks, conditioned)
     info = {
         "lambda": lam_v,

@@ -139,9 +139,7 @@ def sliding_projector(
     C = sub.C_or_I
     Cs = C if sliding_C is None else as_matrix(sliding_C, f"subsystem {sub.name}: sliding_C")
     if Cs.shape[1] != sub.n:
-        raise ConfigError(
-            f"subsystem {sub.name}: sliding_C must have {sub.n} columns, got {Cs.shape}"
-        )
+        raise ConfigError(f"subsystem {sub.name}: sliding_C must have {sub.n} columns, got {Cs.shape}")
     CsB = Cs @ sub.B
     rank = int(np.linalg.matrix_rank(CsB, tol=1e-10 * max(1.0, np.abs(CsB).max(initial=0.0))))
     info = {"sliding": sliding, "C_s": Cs, "CsB": CsB, "CsB_rank": rank}
@@ -242,12 +240,7 @@ def sof_lmi(
     eps = cp.Variable(name="eps") if eps is None else eps
     Pd = P1 if P2 is None else cp.bmat([[P1, np.zeros((p, q))], [np.zeros((q, p)), P2]])
     In = np.eye(n)
-    M11 = (
-        Pd @ TN.T @ Ac.T @ TNi.T
-        + TNi @ Ac @ TN @ Pd
-        + Cc.T @ H.T @ Bc.T @ TNi.T
-        + TNi @ Bc @ H @ Cc
-    )
+    M11 = Pd @ TN.T @ Ac.T @ TNi.T + TNi @ Ac @ TN @ Pd + Cc.T @ H.T @ Bc.T @ TNi.T + TNi @ Bc @ H @ Cc
     lmi_548 = cp.bmat(
         [
             [M11, TNi @ Tc, Pd @ TN.T],
@@ -299,11 +292,7 @@ def per_subsystem_values(value: Any, count: int) -> list[Any]:
     (scalar, :class:`numpy.ndarray`, ``None``) is used for every subsystem.
     Pass a single matrix for all subsystems as an ``ndarray``.
     """
-    if (
-        isinstance(value, (list, tuple))
-        and len(value) == count
-        and not (count == 1 and np.ndim(value) == 2)
-    ):
+    if isinstance(value, (list, tuple)) and len(value) == count and not (count == 1 and np.ndim(value) == 2):
         return list(value)
     return [value] * count
 
@@ -367,9 +356,7 @@ def _per_subsystem(
             sub.A, sub.B, sub.C_or_I, T, N_i, bound_norms=bound_norms, margin=margin, name=sub.name
         )
         problem = cp.Problem(cp.Minimize(prob.objective_expr()), prob.constraints)
-        status, mrg, secs = solve(
-            problem, algorithm=alg, subsystem=sub.name, solver_options=solver_options
-        )
+        status, mrg, secs = solve(problem, algorithm=alg, subsystem=sub.name, solver_options=solver_options)
         out.append(_result(alg, sub, prob, T, sinfo, status, mrg, secs))
     return out
 
@@ -414,9 +401,7 @@ def _one_shot(
     obj = eps + (kH + kP if bound_norms else 0)
     problem = cp.Problem(cp.Minimize(obj), cons)
     status, mrg, secs = solve(problem, algorithm=alg, subsystem=None, solver_options=solver_options)
-    K_blocks = [
-        np.atleast_2d(pr.H.value) @ np.linalg.inv(np.atleast_2d(pr.P1.value)) for pr in probs
-    ]
+    K_blocks = [np.atleast_2d(pr.H.value) @ np.linalg.inv(np.atleast_2d(pr.P1.value)) for pr in probs]
     K_d = sla.block_diag(*K_blocks)
     A_d = sla.block_diag(*[s.A for s in subs])
     B_d = sla.block_diag(*[s.B for s in subs])

@@ -30,7 +30,9 @@ def algorithms() -> dict[str, Callable]:
                 raise
             continue
         table.update(getattr(mod, "ALGORITHMS", {}))
-    return dict(sorted(table.items(), key=lambda kv: [int(p) if p.isdigit() else p for p in kv[0].split("-")]))
+    return dict(
+        sorted(table.items(), key=lambda kv: [int(p) if p.isdigit() else p for p in kv[0].split("-")])
+    )
 
 
 def algorithm(number: str, where: str = "design") -> Callable:

@@ -310,9 +310,7 @@ class _SubsystemProblem:
 _CACHE: dict[tuple[Any, ...], _SubsystemProblem] = {}
 
 
-def _subsystem_problem(
-    n: int, m: int, g: int, conditioned: bool, margin: float
-) -> _SubsystemProblem:
+def _subsystem_problem(n: int, m: int, g: int, conditioned: bool, margin: float) -> _SubsystemProblem:
     key = (n, m, g, conditioned, float(margin))
     if key not in _CACHE:
         if len(_CACHE) > 32:
@@ -570,10 +568,7 @@ def _bd_expr(blocks: Sequence[cp.Expression], rows: Sequence[int], cols: Sequenc
     """Block-diagonal cvxpy expression ``diag(blocks)`` (zeros elsewhere)."""
     k = len(blocks)
     return cp.bmat(
-        [
-            [blocks[i] if i == j else np.zeros((rows[i], cols[j])) for j in range(k)]
-            for i in range(k)
-        ]
+        [[blocks[i] if i == j else np.zeros((rows[i], cols[j])) for j in range(k)] for i in range(k)]
     )
 
 
@@ -601,9 +596,7 @@ def _solve_full(alg, subs, gam, YtY, conditioned, margin, solver_options):
         cons.append(lmi_gt(_lmi_3_40(P, kP, ntot), "Eq. 3-48", margin))
     objective = eps + kN + kP if conditioned else eps
     problem = cp.Problem(cp.Minimize(objective), cons)
-    status, achieved, seconds = solve(
-        problem, algorithm=alg, subsystem=None, solver_options=solver_options
-    )
+    status, achieved, seconds = solve(problem, algorithm=alg, subsystem=None, solver_options=solver_options)
     scal = [eps, kN, kP] if conditioned else [eps]
     return (
         [_opt_value(v) for v in Ps],
@@ -625,9 +618,7 @@ def _solve_blockwise(alg, subs, gam, Qs, conditioned, margin, solver_options):
     cons: list[cp.Constraint] = []
     for s, (G, _, _), P, N, Q in zip(subs, gam, Ps, Ns, Qs, strict=True):
         tag = f" [subsystem {s.name}]"
-        cons.append(
-            lmi_lt(_lmi_3_38(P, N, s.A, s.B, G, Q, eps, s.n, G.shape[1]), "Eq. 3-46" + tag, margin)
-        )
+        cons.append(lmi_lt(_lmi_3_38(P, N, s.A, s.B, G, Q, eps, s.n, G.shape[1]), "Eq. 3-46" + tag, margin))
         if conditioned:
             cons.append(lmi_lt(_lmi_3_39(N, kN, s.n, s.m), "Eq. 3-47" + tag, margin))
             cons.append(lmi_gt(_lmi_3_40(P, kP, s.n), "Eq. 3-48" + tag, margin))
@@ -635,9 +626,7 @@ def _solve_blockwise(alg, subs, gam, Qs, conditioned, margin, solver_options):
             cons.append(lmi_gt(P, "P > 0" + tag, margin))
     objective = eps + kN + kP if conditioned else eps
     problem = cp.Problem(cp.Minimize(objective), cons)
-    status, achieved, seconds = solve(
-        problem, algorithm=alg, subsystem=None, solver_options=solver_options
-    )
+    status, achieved, seconds = solve(problem, algorithm=alg, subsystem=None, solver_options=solver_options)
     scal = [eps, kN, kP] if conditioned else [eps]
     return (
         [_opt_value(v) for v in Ps],
@@ -721,8 +710,7 @@ def _solve_stacked(alg, subs, gam, Qs, conditioned, margin, solver_options):
     uniq: list[int] = []
     for idx, (s, (G, _, _), Q) in enumerate(zip(subs, gam, Qs, strict=True)):
         key = b"|".join(
-            np.asarray(x.shape).tobytes() + np.ascontiguousarray(x).tobytes()
-            for x in (s.A, s.B, G, Q)
+            np.asarray(x.shape).tobytes() + np.ascontiguousarray(x).tobytes() for x in (s.A, s.B, G, Q)
         )
         if key not in keys:
             keys[key] = len(uniq)
@@ -809,9 +797,7 @@ def _solve_stacked(alg, subs, gam, Qs, conditioned, margin, solver_options):
         start = stop
 
     problem = cp.Problem(cp.Minimize(cp.sum(x[zoff[-1] :])), cons)
-    status, achieved, seconds = solve(
-        problem, algorithm=alg, subsystem=None, solver_options=solver_options
-    )
+    status, achieved, seconds = solve(problem, algorithm=alg, subsystem=None, solver_options=solver_options)
     xv = _opt_value(x)
     Pu, Nu = [], []
     for u, idx in enumerate(uniq):
@@ -1089,18 +1075,11 @@ def _one_shot_known(
         P = cp.Variable((ntot, ntot), name="P", symmetric=True)
         N = cp.Variable((mtot, ntot), name="N")
     else:
-        Ps = [
-            cp.Variable((n, n), name=f"P_{s.name}", symmetric=True)
-            for s, n in zip(subs, ns, strict=True)
-        ]
+        Ps = [cp.Variable((n, n), name=f"P_{s.name}", symmetric=True) for s, n in zip(subs, ns, strict=True)]
         Ns = [cp.Variable((m, n), name=f"N_{s.name}") for s, m, n in zip(subs, ms, ns, strict=True)]
         k = len(subs)
-        P = cp.bmat(
-            [[Ps[i] if i == j else np.zeros((ns[i], ns[j])) for j in range(k)] for i in range(k)]
-        )
-        N = cp.bmat(
-            [[Ns[i] if i == j else np.zeros((ms[i], ns[j])) for j in range(k)] for i in range(k)]
-        )
+        P = cp.bmat([[Ps[i] if i == j else np.zeros((ns[i], ns[j])) for j in range(k)] for i in range(k)])
+        N = cp.bmat([[Ns[i] if i == j else np.zeros((ms[i], ns[j])) for j in range(k)] for i in range(k)])
     cons = [
         lmi_gt(P, "P > 0", margin),
         lmi_lt(_lmi_3_38(P, N, A, B, Md, YtY, eps, ntot, g), "Eq. 3-67", margin),
@@ -1116,9 +1095,7 @@ def _one_shot_known(
         ]
         objective = eps + kN + kP
     problem = cp.Problem(cp.Minimize(objective), cons)
-    status, achieved, seconds = solve(
-        problem, algorithm=alg, subsystem=None, solver_options=solver_options
-    )
+    status, achieved, seconds = solve(problem, algorithm=alg, subsystem=None, solver_options=solver_options)
     Pv, Nv = _opt_value(P), _opt_value(N)
     K = np.linalg.solve(Pv.T, Nv.T).T  # K = N P^-1
     if structure == "decentralized":
