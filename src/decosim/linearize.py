@@ -23,7 +23,6 @@ finite-difference error at the default ``h``).
 from __future__ import annotations
 
 import contextlib
-
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
