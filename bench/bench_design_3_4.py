@@ -50,9 +50,7 @@ def timed(fn, *args, **kwargs):
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[3, 10, 30, 100, 300])
-    parser.add_argument(
-        "--no-distinct", action="store_true", help="only the building with identical floors"
-    )
+    parser.add_argument("--no-distinct", action="store_true", help="only the building with identical floors")
     parser.add_argument(
         "--naive-up-to",
         type=int,

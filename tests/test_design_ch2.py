@@ -98,10 +98,7 @@ def test_compensation_fixed_point_is_the_centralised_lqr(design, building):
         np.testing.assert_allclose(Phi @ S + Psi @ x, dS, rtol=1e-10, atol=1e-6)
         # control 2-58 equals the centralised LQR u = -R^-1 B^T P_c x
         u = np.concatenate(
-            [
-                -(r.gains["K_x"] @ xi) - r.gains["K_S"] @ si
-                for r, xi, si in zip(design, xs, Ss, strict=True)
-            ]
+            [-(r.gains["K_x"] @ xi) - r.gains["K_S"] @ si for r, xi, si in zip(design, xs, Ss, strict=True)]
         )
         np.testing.assert_allclose(u, -np.linalg.solve(R, Bd.T @ Pc @ x), rtol=1e-8)
 
@@ -145,9 +142,7 @@ def test_finite_horizon_riccati_and_compensation(building):
                     back = back + building.L[j, i].T @ lam(t[k])[j]
             want.append(-A.T @ Si + Ks[i] @ G @ Si - Ks[i] @ z(t[k])[i] + back)
         want = np.concatenate(want)
-        np.testing.assert_allclose(
-            dS[k - 1], want, rtol=1e-3, atol=1e-3 * np.abs(want).max() + 1e-9
-        )
+        np.testing.assert_allclose(dS[k - 1], want, rtol=1e-3, atol=1e-3 * np.abs(want).max() + 1e-9)
 
 
 def test_hinf_baseline_bound_holds(building):

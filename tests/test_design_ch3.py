@@ -206,10 +206,7 @@ def test_one_shot_formulations_are_equivalent():
     """
     subs = random_subsystems(3, 4)
     conditioned = True
-    out = {
-        f: alg_3_4(subs, formulation=f, solver_options=TIGHT)
-        for f in ("stacked", "blockwise", "full")
-    }
+    out = {f: alg_3_4(subs, formulation=f, solver_options=TIGHT) for f in ("stacked", "blockwise", "full")}
     ref = out["full"]
     val = sum(ref[0].objective.values())
     for f in ("stacked", "blockwise"):
@@ -279,9 +276,7 @@ def test_alg_3_6_overlapping_building():
     assert np.allclose(K @ P, N, rtol=1e-6, atol=1e-12)
     o = r.objective
     Md = np.zeros((6, 3))  # R3.6: M_i = 0 for the building
-    assert neg_def(
-        lmi_3_38(P, N, BUILDING.full_A(), BUILDING.full_B(), Md, np.zeros((6, 6)), o["eps"])
-    )
+    assert neg_def(lmi_3_38(P, N, BUILDING.full_A(), BUILDING.full_B(), Md, np.zeros((6, 6)), o["eps"]))
     assert np.linalg.eigvalsh(N.T @ N).max() < o["kN"]
     for i, ri in enumerate(res):
         assert np.allclose(ri.gains["k"], K[i : i + 1, 2 * i : 2 * i + 2])

@@ -153,12 +153,8 @@ def test_printed_and_designed_gains_are_hurwitz(per_sub, one_shot):
 
 def test_twelve_state_loop_with_real_coupling(per_sub, one_shot):
     # printed gains: max Re about -0.71 (one shot) and -0.34 (per subsystem)
-    assert max_re(loop_12(K_ONE_SHOT, [np.array(x) for x in L_ONE_SHOT])) == pytest.approx(
-        -0.71, abs=0.01
-    )
-    assert max_re(loop_12(K_PER_SUB, [np.array(x) for x in L_PER_SUB])) == pytest.approx(
-        -0.34, abs=0.01
-    )
+    assert max_re(loop_12(K_ONE_SHOT, [np.array(x) for x in L_ONE_SHOT])) == pytest.approx(-0.71, abs=0.01)
+    assert max_re(loop_12(K_PER_SUB, [np.array(x) for x in L_PER_SUB])) == pytest.approx(-0.34, abs=0.01)
     for res in (per_sub, one_shot):
         M = loop_12([r.gains["k"] for r in res], [r.gains["L"] for r in res])
         assert M.shape == (12, 12)

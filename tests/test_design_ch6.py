@@ -60,9 +60,7 @@ def test_augmented_plant_reproduces_closed_loop():
     ag = augment_dynamic(s1)
     c = PRINTED[0]
     K_dy = np.block([[c["Dc"], c["Cc"]], [c["Bc"], c["Ac"]]])
-    np.testing.assert_allclose(
-        ag["A"] + ag["B"] @ K_dy @ ag["C"], closed_loop_matrix(s1, c), atol=1e-12
-    )
+    np.testing.assert_allclose(ag["A"] + ag["B"] @ K_dy @ ag["C"], closed_loop_matrix(s1, c), atol=1e-12)
     assert ag["C"].shape == (3, 4)  # N must be 3 x 1 (reading R6.4)
     blocks = split_controller(K_dy, 1, 1)
     for key in ("Ac", "Bc", "Cc", "Dc"):

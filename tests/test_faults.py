@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ class Ramp(PythonUnit):
 
     inputs = ()
     outputs = ("y",)
-    feedthrough = {"y": ()}
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ()}
 
     def initialize(self, t0: float, t_stop: float) -> None:
         super().initialize(t0, t_stop)
@@ -39,7 +40,7 @@ class Sink(PythonUnit):
 
     inputs = ("u",)
     outputs = ("y",)
-    feedthrough = {"y": ("u",)}
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ("u",)}
 
     def initialize(self, t0: float, t_stop: float) -> None:
         super().initialize(t0, t_stop)
@@ -123,9 +124,7 @@ def test_noise_outside_interval_passes_value() -> None:
 # -- inside the master -------------------------------------------------------------
 def _run(fault: FaultSpec, scheme: str = "gauss-seidel", factor: float = 1.0):
     sink = Sink("sink")
-    master = Master(
-        [Ramp("src"), sink], [ConnectionSpec("src.y", "sink.u", factor=factor)], H, scheme
-    )
+    master = Master([Ramp("src"), sink], [ConnectionSpec("src.y", "sink.u", factor=factor)], H, scheme)
     res = master.run(1.0, CaseSpec("f", faults=(fault,)))
     return res, sink
 

@@ -93,9 +93,7 @@ def test_built_fmu_layout(lag_fmu):
     assert listed and all(f"sources/{s}" in names for s in listed)
     # one source of truth: the GUID and the value-reference table agree with the XML
     assert f'#define MODEL_GUID "{md.guid}"' in config
-    rows = re.findall(
-        r'\{"([^"]+)", FW_(REAL|INTEGER), FW_\w+, \d+, [^}]+\}, /\* vr (\d+) \*/', table
-    )
+    rows = re.findall(r'\{"([^"]+)", FW_(REAL|INTEGER), FW_\w+, \d+, [^}]+\}, /\* vr (\d+) \*/', table)
     assert [(name, int(vr)) for name, _, vr in rows] == [
         (v.name, v.valueReference) for v in md.modelVariables
     ]
@@ -160,9 +158,7 @@ def test_pymoca_failure_is_a_build_error(tmp_path):
 
 def test_nonlinear_model_is_refused(tmp_path):
     mo = tmp_path / "Quad.mo"
-    mo.write_text(
-        "model Quad\n  output Real x(start = 1);\nequation\n  der(x) * der(x) = x;\nend Quad;\n"
-    )
+    mo.write_text("model Quad\n  output Real x(start = 1);\nequation\n  der(x) * der(x) = x;\nend Quad;\n")
     with pytest.raises(FmuBuildError, match="not linear"):
         build_fmu(mo, tmp_path / "out")
 
@@ -224,9 +220,7 @@ def test_read_fmu_no_model_description(floor_fmu, tmp_path):
 def test_read_fmu_wrong_version(floor_fmu, tmp_path):
     def edit(name, data):
         return (
-            data.replace(b'fmiVersion="2.0"', b'fmiVersion="1.0"')
-            if name == "modelDescription.xml"
-            else data
+            data.replace(b'fmiVersion="2.0"', b'fmiVersion="1.0"') if name == "modelDescription.xml" else data
         )
 
     broken = _rewrite(floor_fmu, tmp_path / "v1.fmu", edit)

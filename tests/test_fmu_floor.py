@@ -363,9 +363,7 @@ def test_passive_damper_matches_event_locating_reference(floor):
     assert crossings >= 6
     scale = np.abs(ref).max(axis=0)
     err = np.abs(got[:, :2] - ref).max(axis=0) / scale
-    print(
-        f"passive MR damper: {crossings} crossings, relative error x {err[0]:.2e}, v {err[1]:.2e}"
-    )
+    print(f"passive MR damper: {crossings} crossings, relative error x {err[0]:.2e}, v {err[1]:.2e}")
     assert err.max() < 1e-5
     # and the damper matters: without it the response differs far more than that
     with slave(floor, integer={"damper_mode": 0}, real={"x": x0, "max_step": 1e-4}) as s:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -29,7 +30,7 @@ class Counter(PythonUnit):
 
     inputs = ()
     outputs = ("y",)
-    feedthrough = {"y": ()}
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ()}
 
     def initialize(self, t0: float, t_stop: float) -> None:
         super().initialize(t0, t_stop)
@@ -49,7 +50,7 @@ class Delay(PythonUnit):
 
     inputs = ("u",)
     outputs = ("y",)
-    feedthrough = {"y": ()}
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ()}
 
     def initialize(self, t0: float, t_stop: float) -> None:
         super().initialize(t0, t_stop)
@@ -67,7 +68,7 @@ class Echo(PythonUnit):
 
     inputs = ("u",)
     outputs = ("y",)
-    feedthrough = {"y": ("u",)}
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ("u",)}
 
     def initialize(self, t0: float, t_stop: float) -> None:
         super().initialize(t0, t_stop)
@@ -143,9 +144,9 @@ def test_record_by_name_inputs_and_outputs() -> None:
     assert res.values.shape == (4, 2)
     np.testing.assert_array_equal(res["src.y"], [1, 2, 3, 4])
     np.testing.assert_array_equal(res["echo.u"], [3, 6, 9, 12])
-    with pytest.raises(KeyError, match="echo.y"):
+    with pytest.raises(KeyError, match=r"echo\.y"):
         res["echo.y"]
-    with pytest.raises(ConfigError, match="nope.y"):
+    with pytest.raises(ConfigError, match=r"nope\.y"):
         Master(units, conns, 0.1, record=["nope.y"]).run(0.3)
 
 
@@ -176,11 +177,6 @@ def test_gauss_seidel_later_units_see_new_outputs() -> None:
     np.testing.assert_array_equal(res["d2.y"], np.where(k == 0, 0, k + 1))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="master.py records the inputs of units without direct feedthrough before "
-    "gathering them: the row at t_k holds the value gathered at t_{k-1} (0 at t_0)",
-)
 @pytest.mark.parametrize("scheme", ["jacobi", "gauss-seidel"])
 def test_recorded_input_of_non_feedthrough_unit_is_its_value_at_t_k(scheme: str) -> None:
     # connection d1.u = src.y at every communication point: d1.u(t_k) = k + 1

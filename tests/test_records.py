@@ -199,8 +199,9 @@ def test_record_unit_interpolates_on_the_grid(h: float) -> None:
 def test_record_unit_scaled_record() -> None:
     rec = _tiny_record().scaled(-2.5)
     res = Master([RecordUnit("g", rec, 0.01)], [], 0.01).run(0.1)
-    expected = -2.5 * np.interp(np.arange(11) * 0.01, [0, 0.02, 0.04, 0.06, 0.08, 0.1],
-                                [0.0, 1.0, -2.0, 0.5, 3.0, -1.0])
+    expected = -2.5 * np.interp(
+        np.arange(11) * 0.01, [0, 0.02, 0.04, 0.06, 0.08, 0.1], [0.0, 1.0, -2.0, 0.5, 3.0, -1.0]
+    )
     np.testing.assert_allclose(res["g.value"], expected, atol=1e-12)
 
 

@@ -9,10 +9,11 @@ and the single error raised is checked.
 from __future__ import annotations
 
 import copy
+import itertools
 import re
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -53,8 +54,9 @@ def check(path: Path) -> None:
             u.terminate()
 
 
-def write(tmp_path: Path, table: dict[str, Any] | None = None, text: str | None = None,
-          name: str = "system.toml") -> Path:
+def write(
+    tmp_path: Path, table: dict[str, Any] | None = None, text: str | None = None, name: str = "system.toml"
+) -> Path:
     path = tmp_path / name
     path.write_text(text if text is not None else building_toml(table))
     return path
@@ -259,9 +261,7 @@ def test_fault_K_outside_unit_interval(tmp_path: Path, K: float) -> None:
 
 
 def test_system_fault_K_outside_unit_interval(tmp_path: Path) -> None:
-    text = building_toml(base()) + (
-        '\n[[faults]]\ntarget = "floor2.u"\nkind = "step"\nK = 2.0\n'
-    )
+    text = building_toml(base()) + ('\n[[faults]]\ntarget = "floor2.u"\nkind = "step"\nK = 2.0\n')
     # [[faults]] after [meta] is still a top-level array of tables
     msg = error_of(write(tmp_path, text=text), ConfigError)
     assert "faults[0].K" in msg
@@ -292,15 +292,6 @@ def test_record_csv_with_one_column(tmp_path: Path) -> None:
         read_csv(path)
 
 
-NUMERIC_HEADER_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="records.read_csv (src/decosim/records.py:159-166) raises the 'first line must be "
-    "a header' RecordError inside `try: ... except ValueError: pass`; RecordError is a "
-    "ValueError, so it is swallowed and the first data row is silently dropped as a header",
-)
-
-
-@NUMERIC_HEADER_BUG
 @pytest.mark.parametrize("rows", [2, 3])
 def test_record_csv_numeric_first_line(tmp_path: Path, rows: int) -> None:
     # with 3 rows the file is even accepted, as a 2-sample record starting at 0.02 s
@@ -340,10 +331,7 @@ def test_record_at2_npts_disagrees_with_samples(tmp_path: Path) -> None:
 
 BAD_RECORDS = [
     ("one.csv", "accel\n0.1\n0.2\n", "header must have 2 columns"),
-    pytest.param(
-        "nohead.csv", "0.0,0.1\n0.02,0.2\n", "first line must be a header",
-        marks=NUMERIC_HEADER_BUG,
-    ),
+    ("nohead.csv", "0.0,0.1\n0.02,0.2\n", "first line must be a header"),
     (
         "bad.AT2",
         "PEER\nX\nACCELERATION TIME SERIES IN UNITS OF G\nPOINTS 3 STEP 0.01\n 0.1 0.2 0.3\n",
@@ -364,12 +352,6 @@ def test_bad_record_in_system_names_the_record_file(
     assert problem in msg
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="assembly.assemble calls load_record without the component's `where`: a bad "
-    "record file gives a RecordError naming only the record file, not the system file "
-    "or components[0] (ground).record (assemble's docstring promises file and field)",
-)
 @pytest.mark.parametrize(("name", "content", "problem"), BAD_RECORDS, ids=["1col", "nohead", "at2"])
 def test_bad_record_in_system_names_system_file_and_component(
     tmp_path: Path, name: str, content: str, problem: str
@@ -385,7 +367,7 @@ class Gain(PythonUnit):
 
     inputs = ("u",)
     outputs = ("y",)
-    feedthrough = {"y": ("u",)}
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ("u",)}
 
     def output(self, t: float, u: np.ndarray) -> np.ndarray:
         return 0.5 * u
@@ -397,7 +379,7 @@ class Gain(PythonUnit):
 class Hold(Gain):
     """Same signals, but the output does not depend on the input at the same instant."""
 
-    feedthrough = {"y": ()}
+    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ()}
 
 
 def test_algebraic_loop_lists_the_cycle() -> None:
@@ -419,7 +401,7 @@ def test_algebraic_loop_lists_the_cycle() -> None:
     assert sorted(cycle[:-1]) == ["a.y", "b.y", "c.y"]
     # consecutive signals follow the wiring a -> b -> c -> a
     succ = {"a.y": "b.y", "b.y": "c.y", "c.y": "a.y"}
-    assert all(succ[x] == y for x, y in zip(cycle, cycle[1:], strict=False))
+    assert all(succ[x] == y for x, y in itertools.pairwise(cycle))
     # the Master refuses it as well
     with pytest.raises(AlgebraicLoopError):
         Master(units, ring, 0.1)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from decosim.controllers.ismc import IsmcController, IsmcParameters, mu_from_bounds
-from decosim.errors import ConfigError
+from decosim.errors import ConfigError, RecordError
 from decosim.fmu_unit import FmuUnit
 from decosim.linearize import linearize_fmu
 from decosim.records import RecordUnit, load_record
@@ -191,7 +191,10 @@ def assemble(system: SystemSpec) -> Assembly:
             path = resolve_fmu(o["fmu"], system.base_dir, spec.where)
             units[spec.name] = FmuUnit(spec.name, path, o.get("parameters", {}), spec.where)
         elif spec.type == "record":
-            rec = load_record(o["record"], system.base_dir, float(o.get("scale", 1.0)))
+            try:
+                rec = load_record(o["record"], system.base_dir, float(o.get("scale", 1.0)))
+            except RecordError as exc:
+                raise RecordError(f"{spec.where}.record: {exc}") from exc
             units[spec.name] = RecordUnit(spec.name, rec, system.step)
     for spec in system.components:
         if spec.type == "ismc":

@@ -31,6 +31,8 @@ class Manipulator:
         """Forget the previous run (stuck value, random stream)."""
         self._held: float | None = None
         self._rng = np.random.default_rng(self.spec.seed)
+        self._noise_t: float | None = None
+        self._noise = 0.0
 
     def active(self, t: float) -> bool:
         """True while the fault acts."""
@@ -46,7 +48,10 @@ class Manipulator:
             if self._held is None:
                 self._held = value
             return self._held
-        return float(self._rng.uniform(s.low, s.high))
+        if t != self._noise_t:  # one draw per communication point, however often asked
+            self._noise_t = t
+            self._noise = float(self._rng.uniform(s.low, s.high))
+        return self._noise
 
 
 def make_manipulator(spec: FaultSpec) -> Manipulator:

@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from decosim.errors import ConfigError, DecosimError, SimulationError
+from decosim.errors import ConfigError, SimulationError
 from decosim.faults import Manipulator, make_manipulator
 from decosim.graph import Graph, build_graph
 from decosim.results import RunResult
@@ -204,6 +204,7 @@ class Master:
                 interp,
             )
         visits = [plans[name] for name in graph.visits]
+        held = [p for p in plans.values() if not p[7]]
         step_order = [plans[name] for name in step_names]
         b_k = np.zeros(graph.size)  # buffer at t_k (after resolution)
         b_prev = np.zeros(graph.size)  # buffer at t_k-1
@@ -244,6 +245,8 @@ class Master:
                         gather(plan, t, buf)
                         u.set_inputs(buf[isl])
                     buf[osl] = u.get_outputs()
+                for plan in held:  # inputs of units without feedthrough, at t_k
+                    gather(plan, t, buf)
                 # 2. record
                 if all_rec:
                     rec[k] = buf[rec_idx]
@@ -258,8 +261,7 @@ class Master:
                     for plan in step_order:
                         u, isl, _, _, _, _, _, ft, interp = plan
                         if not ft:
-                            gather(plan, t, buf)
-                            u.set_inputs(buf[isl])
+                            u.set_inputs(buf[isl])  # gathered at t_k above
                         if interp is not None:
                             u.set_input_derivatives(slopes(plan, k))
                     for plan in step_order:
@@ -281,7 +283,7 @@ class Master:
                 k += 1
                 if progress is not None and k % chunk == 0:
                     progress(k, n_steps)
-        except (DecosimError, ArithmeticError, ValueError) as exc:
+        except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
             partial = RunResult(
                 time=t0 + np.arange(k + 1) * h,
                 values=rec[: k + 1],

@@ -157,12 +157,13 @@ def read_csv(path: str | Path, units: str | None = None) -> Record:
         raise RecordError(f"{path}: header must have 2 columns (time, value), got {len(header)}: {rows[0]}")
     try:
         float(header[0])
+    except ValueError:
+        pass  # a name, as it should be
+    else:
         raise RecordError(
             f"{path}: first line must be a header naming the columns (e.g. 'time_s,accel_m_s2'), "
             f"got numbers {rows[0]}"
         )
-    except ValueError:
-        pass
     if units is None:
         label = header[1].lower().replace(" ", "")
         units = "m/s2"
