@@ -139,12 +139,10 @@ def test_master_step_fault_end_to_end(scheme: str) -> None:
     np.testing.assert_allclose(res["sink.u"], expected, rtol=1e-15)
     np.testing.assert_allclose(res["sink.y"], expected, rtol=1e-15)
     np.testing.assert_array_equal(res["src.y"], 10.0 + k)  # the source is untouched
-    # the unit steps with the manipulated value: in Jacobi that of t_k; in Gauss-Seidel
-    # the source is stepped first, so the sink steps from t_k with the fault (active at
-    # t_k) applied to the source's new output 2 * (10 + k + 1)
+    # the sink is a sampled unit: in both schemes it steps with the manipulated value of t_k
     ks = k[:-1]
     gain = np.where((ks >= 3) & (ks < 7), 0.3, 1.0)
-    used = gain * 2.0 * (10.0 + ks + (scheme == "gauss-seidel"))
+    used = gain * 2.0 * (10.0 + ks)
     np.testing.assert_allclose(sink.used, used, rtol=1e-15)
 
 
@@ -155,9 +153,9 @@ def test_master_stuck_fault_end_to_end(scheme: str) -> None:
     expected = np.where((k >= 4) & (k < 8), 14.0, 10.0 + k)
     np.testing.assert_array_equal(res["sink.u"], expected)
     # held from the first evaluation at t = 0.4 (the resolved value 14) until 0.8;
-    # outside, Gauss-Seidel steps with the source's new output (see the step test)
+    # outside, the sampled sink steps with the value of t_k (see the step test)
     ks = k[:-1]
-    used = np.where((ks >= 4) & (ks < 8), 14.0, 10.0 + ks + (scheme == "gauss-seidel"))
+    used = np.where((ks >= 4) & (ks < 8), 14.0, 10.0 + ks)
     np.testing.assert_array_equal(sink.used, used)
 
 

@@ -46,7 +46,13 @@ class Counter(PythonUnit):
 
 
 class Delay(PythonUnit):
-    """``y_{k+1} = u_k`` (output is the input of the previous step), ``y_0 = 0``."""
+    """``y_{k+1} = u_k`` (output is the input of the previous step), ``y_0 = 0``.
+
+    Declared continuous (plant-like), so Gauss-Seidel may step it with newer inputs;
+    sampled units (the PythonUnit default) always step with their t_k inputs.
+    """
+
+    continuous_outputs = True
 
     inputs = ("u",)
     outputs = ("y",)
@@ -165,6 +171,18 @@ def test_jacobi_every_unit_sees_values_at_t_k() -> None:
     np.testing.assert_array_equal(res["src.y"], k + 1)
     np.testing.assert_array_equal(res["d1.y"], k)
     np.testing.assert_array_equal(res["d2.y"], np.maximum(k - 1, 0))
+
+
+def test_sampled_units_step_with_their_t_k_inputs_in_gauss_seidel() -> None:
+    class SampledDelay(Delay):
+        continuous_outputs = False
+
+    units = [Counter("src"), SampledDelay("d1"), SampledDelay("d2")]
+    conns = [ConnectionSpec("src.y", "d1.u"), ConnectionSpec("d1.y", "d2.u")]
+    gs = Master(units, conns, 0.1, "gauss-seidel").run(1.0)
+    jac = _chain("jacobi")
+    np.testing.assert_array_equal(gs["d1.y"], jac["d1.y"])
+    np.testing.assert_array_equal(gs["d2.y"], jac["d2.y"])
 
 
 def test_gauss_seidel_later_units_see_new_outputs() -> None:

@@ -42,7 +42,11 @@ class Graph:
         Linear transformation per connected input (``None`` when identity).
     visits : tuple of str
         Resolution order at a communication point: unit names, a unit may
-        appear more than once (set inputs + get outputs at each visit).
+        appear more than once (get outputs at each visit).
+    visit_sets : tuple of bool
+        Per visit: whether the unit's inputs must be set first (an output
+        resolved at that visit depends directly on an input and is needed
+        before the unit's last visit, or it is the last visit).
     slots : dict of str to int
         Buffer index of every signal ``inst.var`` (outputs and connected inputs).
     size : int
@@ -57,6 +61,7 @@ class Graph:
     factor: Mapping[str, np.ndarray | None]
     offset: Mapping[str, np.ndarray | None]
     visits: tuple[str, ...]
+    visit_sets: tuple[bool, ...]
     slots: Mapping[str, int]
     size: int
 
@@ -159,6 +164,7 @@ def build_graph(
     order_of = {u.name: i for i, u in enumerate(active)}
     done: set[tuple[str, str]] = set()
     visits: list[str] = []
+    batches: list[list[tuple[str, str]]] = []
     remaining = list(nodes)
     while remaining:
         ready = [n for n in remaining if deps[n] <= done]
@@ -171,8 +177,27 @@ def build_graph(
         batch = [n for n in ready if n[0] == first]
         if not visits or visits[-1] != first:
             visits.append(first)
+            batches.append([])
+        batches[-1].extend(batch)
         done.update(batch)
         remaining = [n for n in remaining if n not in done]
+    # which visits must set inputs: the last visit of a unit with feedthrough, and an
+    # earlier one whose dependent outputs are read before the unit is visited again
+    consumers: dict[tuple[str, str], set[str]] = {}
+    for c in connections:
+        consumers.setdefault(c.src_parts, set()).add(c.dst_parts[0])
+    last = {name: i for i, name in enumerate(visits)}
+    visit_sets = []
+    for i, (name, batch) in enumerate(zip(visits, batches, strict=True)):
+        unit = next(u for u in active if u.name == name)
+        if not unit.has_feedthrough or not bound[name]:
+            visit_sets.append(False)
+            continue
+        if i == last[name]:
+            visit_sets.append(True)
+            continue
+        between = set(visits[i + 1 : last[name]])
+        visit_sets.append(any(deps[n] and consumers.get(n, set()) & between for n in batch))
     return Graph(
         units=tuple(active),
         out_slices=out_slices,
@@ -182,6 +207,7 @@ def build_graph(
         factor=factor,
         offset=offset,
         visits=tuple(visits),
+        visit_sets=tuple(visit_sets),
         slots=slots,
         size=pos,
     )

@@ -9,8 +9,11 @@ Each communication step ``k`` (time ``t_k = t0 + k*h``, integer ``k``, no drift)
    the outputs back into the buffer.
 2. *Record* the selected signals (one row per communication point).
 3. *Step* every unit from ``t_k`` to ``t_k + h``: all with the inputs of ``t_k``
-   (``"jacobi"``), or one after another in visit order, each seeing the outputs
-   already advanced by the ones before it (``"gauss-seidel"``).
+   (``"jacobi"``), or one after another (sources first, then in resolution
+   order), each plant seeing the outputs already advanced by the ones before it
+   (``"gauss-seidel"``). Sampled units (controllers: ``continuous_outputs`` is
+   False) step with their ``t_k`` inputs in both schemes: their output at
+   ``t_k`` was computed from those, and so must their state update be.
 
 Input interpolation (``inputs="linear"``, the default): units that can
 interpolate inputs (FMI 2.0 ``canInterpolateInputs``) also get the first time
@@ -165,6 +168,8 @@ class Master:
         rec_src = rec_idx[rec_ok]
         jacobi = self.scheme == "jacobi"
         first = list(dict.fromkeys(graph.visits))
+        # Gauss-Seidel: sources (no connected inputs) first, then in resolution order
+        first = [n for n in first if not graph.bound[n]] + [n for n in first if graph.bound[n]]
         step_names = [u.name for u in graph.units] if jacobi else first
         stepped_before: dict[str, set[str]] = {}
         for i, name in enumerate(step_names):
@@ -203,7 +208,7 @@ class Master:
                 u.has_feedthrough and len(graph.bound[u.name]) > 0,
                 interp,
             )
-        visits = [plans[name] for name in graph.visits]
+        visits = [(plans[name], sets) for name, sets in zip(graph.visits, graph.visit_sets, strict=True)]
         held = [p for p in plans.values() if not p[7]]
         step_order = [plans[name] for name in step_names]
         b_k = np.zeros(graph.size)  # buffer at t_k (after resolution)
@@ -239,9 +244,9 @@ class Master:
             while True:
                 t = t0 + k * h
                 # 1. resolve signals at t_k
-                for plan in visits:
-                    u, isl, _, _, _, osl, _, ft, _ = plan
-                    if ft:
+                for plan, sets in visits:
+                    u, isl, _, _, _, osl, _, _, _ = plan
+                    if sets:
                         gather(plan, t, buf)
                         u.set_inputs(buf[isl])
                     buf[osl] = u.get_outputs()
@@ -270,14 +275,17 @@ class Master:
                         buf[plan[5]] = plan[0].get_outputs()
                 else:
                     for plan in step_order:
-                        u, isl, _, _, _, osl, _, _, interp = plan
-                        if interp is None:
-                            gather(plan, t, buf)
-                            u.set_inputs(buf[isl])
+                        u, isl, _, _, _, osl, _, ft, interp = plan
+                        if not u.continuous_outputs or interp is not None:
+                            # sampled units step with their t_k inputs; interpolating
+                            # FMUs get them at t_k plus the slope towards t_k+1
+                            if not ft:
+                                u.set_inputs(buf[isl])
+                            if interp is not None:
+                                u.set_input_derivatives(slopes(plan, k))
                         else:
-                            gather(plan, t, b_k)
+                            gather(plan, t, buf)  # the newest values, held over the step
                             u.set_inputs(buf[isl])
-                            u.set_input_derivatives(slopes(plan, k))
                         u.do_step(t, h)
                         buf[osl] = u.get_outputs()
                 k += 1
