@@ -24,19 +24,33 @@ def _system(target: str):
     return load_system(path)
 
 
-def _metrics_table(metrics) -> str:
+def _metrics_table(metrics) -> str:  # noqa: ANN001
+    """Cases side by side (columns), floors as rows, like Table 3-1 / Figs. 3-10 … 3-16."""
     import pandas as pd
 
-    m = metrics.copy()
-    m["max |x| [cm]"] = (m["max_abs_x"] * 100).round(3)
-    m["max |drift| [cm]"] = (m["max_abs_drift"] * 100).round(3)
-    m["u range [N]"] = [f"{a:9.1f} .. {b:9.1f}" for a, b in zip(m["u_min"], m["u_max"], strict=True)]
-    m["damper force [kN]"] = [
-        f"{a / 1e3:7.2f} .. {b / 1e3:7.2f}" for a, b in zip(m["f_min"], m["f_max"], strict=True)
+    order = list(dict.fromkeys(metrics["case"]))
+
+    def pivot(values: pd.Series) -> str:
+        tab = metrics.assign(v=values).pivot(index="floor", columns="case", values="v")[order]
+        tab.columns.name = None
+        return tab.to_string()
+
+    rng = [
+        f"{a or 0.0:.4g} .. {b or 0.0:.4g}" for a, b in zip(metrics["u_min"], metrics["u_max"], strict=True)
     ]
-    cols = ["case", "floor", "max |x| [cm]", "max |drift| [cm]", "u range [N]", "damper force [kN]"]
-    with pd.option_context("display.width", 200, "display.max_rows", 500):
-        return m[cols].to_string(index=False)
+    frc = [f"{a / 1e3:.3g} .. {b / 1e3:.3g}" for a, b in zip(metrics["f_min"], metrics["f_max"], strict=True)]
+    with pd.option_context("display.width", 250, "display.max_columns", 50, "display.precision", 3):
+        parts = [
+            "max |inter-storey drift| [cm]",
+            pivot(metrics["max_abs_drift"] * 100),
+            "\nmax |displacement relative to the ground| [cm]",
+            pivot(metrics["max_abs_x"] * 100),
+            "\ndamper command u seen by the plant [N], min .. max",
+            pivot(pd.Series(rng, index=metrics.index)),
+            "\ndamper force [kN], min .. max",
+            pivot(pd.Series(frc, index=metrics.index)),
+        ]
+    return "\n".join(parts)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -51,7 +65,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     res = run_system(system, out, cases=args.case, figures=not args.no_figures, progress=not args.no_progress)
     if res.metrics is not None:
-        print("\nMaximum responses per case and floor (cf. thesis Table 3-1, Figs. 3-10 … 3-16):")
+        print(
+            "\nMaximum responses per floor, cases side by side (cf. thesis Table 3-1, Figs. 3-10 … 3-16):\n"
+        )
         print(_metrics_table(res.metrics))
     print(
         f"\nwrote {out}/results.parquet, gains.json"

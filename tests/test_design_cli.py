@@ -1,0 +1,77 @@
+"""``decosim design`` and designs used by example runs (issue: every design is stable with the real coupling)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from decosim.building import building_system, building_toml
+from decosim.cli import main
+from decosim.design_cli import design_system
+from decosim.examples import EXAMPLES, example
+from decosim.system import load_system
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_example_designs_are_stable_with_the_real_interconnections(name: str, floor_fmu) -> None:
+    system = example(name)
+    algs = {c.options.get("design", "3-2") for c in system.components if c.type == "ismc"}
+    assert algs, "every example has controllers"
+    for alg in algs:
+        res = design_system(system, alg)
+        assert res["interconnected_max_real"] < 0
+        eig = np.array(res["interconnected_eigs"]["re"])
+        assert eig.size == 6
+
+
+@pytest.mark.parametrize("alg", ["3-2", "3-4", "3-6"])
+def test_design_table_and_json(alg: str, tmp_path, capsys, floor_fmu) -> None:
+    out = tmp_path / "gains.json"
+    assert main(["design", "building-quick", "-a", alg, "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    for word in (
+        "floor1",
+        "floor3",
+        "status optimal",
+        "strictness margin",
+        "closed-loop eigenvalues",
+        "interconnected linear model",
+        "(stable)",
+    ):
+        assert word in text
+    data = json.loads(out.read_text())
+    assert data["algorithm"] == alg
+    assert set(data["subsystems"]) == {"floor1", "floor2", "floor3"}
+    k = np.array(data["subsystems"]["floor1"]["gains"]["k"])
+    assert k.shape == (1, 2) if alg != "3-6" else k.shape[0] == 1
+
+
+def test_run_uses_a_design_file(tmp_path, floor_fmu) -> None:
+    """A system file can take its gains from `decosim design --out` (gains_from)."""
+    gains = tmp_path / "g.json"
+    assert main(["design", "building-quick", "-a", "3-4", "--out", str(gains)]) == 0
+    table = building_system(3, stop=0.05, cases="nominal", name="from-file")
+    for comp in table["components"]:
+        if comp["type"] == "ismc":
+            comp.pop("design")
+            comp["gains_from"] = "g.json"
+    f = tmp_path / "sys.toml"
+    f.write_text(building_toml(table))
+    out = tmp_path / "run"
+    assert main(["run", str(f), "--out", str(out), "--no-progress", "--no-figures"]) == 0
+    used = json.loads((out / "gains.json").read_text())
+    designed = json.loads(gains.read_text())
+    for i in (1, 2, 3):
+        np.testing.assert_array_equal(
+            used[f"ctrl{i}"]["k"], designed["subsystems"][f"floor{i}"]["gains"]["k"]
+        )
+        assert used[f"ctrl{i}"]["design"]["algorithm"] == "file"
+    assert load_system(f).name == "from-file"
+
+
+def test_unknown_algorithm_is_a_clear_error(capsys, floor_fmu) -> None:
+    assert main(["design", "building-quick", "-a", "9-9"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown algorithm '9-9'" in err and "3-2" in err
