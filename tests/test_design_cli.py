@@ -1,4 +1,4 @@
-"""``decosim design`` and designs used by example runs (issue: every design is stable with the real coupling)."""
+"""``decosim design``, and the designs of example runs: stable with the real coupling."""
 
 from __future__ import annotations
 

@@ -24,7 +24,7 @@ def _system(target: str):
     return load_system(path)
 
 
-def _metrics_table(metrics) -> str:  # noqa: ANN001
+def _metrics_table(metrics) -> str:
     """Cases side by side (columns), floors as rows, like Table 3-1 / Figs. 3-10 … 3-16."""
     import pandas as pd
 
