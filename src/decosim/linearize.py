@@ -163,20 +163,7 @@ def linearize_fmu(
             if not first:
                 fmu.reset()
             first = False
-            fmu.setupExperiment(startTime=0.0)
-            for key, value in (parameters or {}).items():
-                var = by_name[key]
-                if var.type == "Integer":
-                    fmu.setInteger([var.valueReference], [int(value)])
-                elif var.type == "Boolean":
-                    fmu.setBoolean([var.valueReference], [bool(value)])
-                else:
-                    fmu.setReal([var.valueReference], [float(value)])
-            fmu.setReal([vr[s] for s in states], list(x))
-            fmu.enterInitializationMode()
-            fmu.exitInitializationMode()
-            if inputs:
-                fmu.setReal([vr[i] for i in inputs], list(u))
+            _op_only(fmu, by_name, parameters, vr, states, x, inputs, u)
             y = np.array(fmu.getReal([vr[o] for o in outputs])) if outputs else np.zeros(0)
             fmu.doStep(0.0, h)
             return np.array(fmu.getReal([vr[s] for s in states])), y
