@@ -17,7 +17,7 @@ def test_public_names_resolve(name: str) -> None:
 
 def test_unknown_attribute_is_an_attribute_error() -> None:
     with pytest.raises(AttributeError):
-        decosim.no_such_thing  # noqa: B018
+        decosim.no_such_thing
 
 
 def test_every_module_has_all_and_docstring() -> None:
