@@ -174,6 +174,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("system", help="example name or system file")
     d.add_argument("--algorithm", "-a", default="3-2", help="thesis algorithm number, e.g. 3-2, 3-4, 3-6")
     d.add_argument("--out", help="write the gains as JSON")
+    d.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="tuning input of the algorithm (JSON value), e.g. --set lam=1.9; overrides the system file",
+    )
     d.set_defaults(func=cmd_design)
     return p
 

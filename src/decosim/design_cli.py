@@ -171,8 +171,16 @@ def format_table(result: dict[str, Any]) -> str:
         if ev.size:
             lines.append("  closed-loop eigenvalues: " + ", ".join(f"{e:.4g}" for e in np.atleast_1d(ev)))
     if "interconnected_max_real" in result:
+        ev = np.asarray(result["interconnected_eigs"]["re"]) + 1j * np.asarray(
+            result["interconnected_eigs"]["im"]
+        )
+        ev = ev[np.argsort(-ev.real)]
         lines.append(
-            f"\ninterconnected linear model with these gains: max Re(eig) = "
+            "\ninterconnected linear model with these gains, eigenvalues: "
+            + ", ".join(f"{e:.4g}" for e in ev)
+        )
+        lines.append(
+            "interconnected linear model with these gains: max Re(eig) = "
             f"{result['interconnected_max_real']:.4g}"
             + ("  (stable)" if result["interconnected_max_real"] < 0 else "  (NOT stable)")
         )
@@ -181,7 +189,21 @@ def format_table(result: dict[str, Any]) -> str:
 
 def run_design(system: SystemSpec, alg: str, out: str | None, args: argparse.Namespace) -> int:
     """CLI body of ``decosim design``."""
-    result = design_system(system, alg)
+    options: dict[str, Any] = {}
+    for item in getattr(args, "set", None) or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(
+                f"--set {item!r}: expected KEY=VALUE (VALUE in JSON, e.g. lam=1.9 or Y=[[0,1]])"
+            )
+        try:
+            options[key] = json.loads(value)
+        except json.JSONDecodeError:
+            options[key] = value
+    try:
+        result = design_system(system, alg, options)
+    except TypeError as exc:
+        raise ConfigError(f"Algorithm {alg}: {exc}") from exc
     print(format_table(result))
     if out:
         Path(out).write_text(json.dumps(result, indent=2))
