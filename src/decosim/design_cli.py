@@ -116,7 +116,7 @@ def design_system(system: SystemSpec, alg: str, options: dict[str, Any] | None =
     opts = dict(specs[0]["design_options"])
     opts.update(options or {})
     t0 = time.perf_counter()
-    arg = model if first == "model" else list(model.subsystems)
+    arg = model if first == "model" or alg == "2" else list(model.subsystems)  # ch. 2 uses the coupling
     results = func(arg, **opts)
     seconds = time.perf_counter() - t0
     out: dict[str, Any] = {"algorithm": alg, "subsystems": {}, "notes": notes, "seconds": seconds}
