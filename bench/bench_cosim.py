@@ -15,9 +15,12 @@ Rows of the table (best of ``--repeat``, ``time.perf_counter``):
 Rates are FMU-steps per second (3 per communication step). Each run includes the
 (re-)initialisation of the FMUs. The last column is decosim / bare.
 
+``--engine python|native|both`` selects the decosim engine(s) timed (default both;
+``native`` is the compiled loop of :mod:`decosim.engine.native`).
+
 Usage::
 
-    python bench/bench_cosim.py --stop 5 --repeat 3
+    python bench/bench_cosim.py --stop 5 --repeat 3 --engine both
 """
 
 from __future__ import annotations
@@ -41,7 +44,9 @@ STEP = 1e-3
 RECORD = "builtin:elcentro-peer-180"
 
 
-def decosim_run(stop: float, repeat: int, controllers: bool, inputs: str) -> tuple[float, float]:
+def decosim_run(
+    stop: float, repeat: int, controllers: bool, inputs: str, engine: str = "python"
+) -> tuple[float, float]:
     """Best wall time of ``Master.run`` and the max |top drift| of the last run."""
     table = building_system(N, record=RECORD, stop=stop, step=STEP, controllers=controllers, cases="nominal")
     table["simulation"]["inputs"] = inputs
@@ -49,7 +54,7 @@ def decosim_run(stop: float, repeat: int, controllers: bool, inputs: str) -> tup
     asm = assemble(system)  # FMU loading and controller design: not timed
     best = np.inf
     with Master(
-        asm.units, system.connections, system.step, system.scheme, system.record, system.inputs
+        asm.units, system.connections, system.step, system.scheme, system.record, system.inputs, engine=engine
     ) as master:
         for _ in range(repeat):
             t0 = time.perf_counter()
@@ -121,28 +126,36 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--stop", type=float, default=5.0, help="simulated time per run [s]")
     p.add_argument("--repeat", type=int, default=3, help="runs per variant (best is kept)")
+    p.add_argument(
+        "--engine",
+        choices=("python", "native", "both"),
+        default="both",
+        help="decosim engine(s) to time (Master(engine=...))",
+    )
     args = p.parse_args(argv)
+    engines = ("python", "native") if args.engine == "both" else (args.engine,)
     n_steps = round(args.stop / STEP)
     fmu_steps = N * n_steps
 
     rows = []
     t_bare, d_bare = bare_run(args.stop, args.repeat)
-    for label, ctrl, inputs in (
-        ("decosim, no controllers (linear)", False, "linear"),
-        ("decosim, no controllers (hold)", False, "hold"),
-        ("decosim, 3 ISMC (linear)", True, "linear"),
-    ):
-        t, d = decosim_run(args.stop, args.repeat, ctrl, inputs)
-        rows.append((label, t, d))
+    for engine in engines:
+        for label, ctrl, inputs in (
+            (f"decosim {engine}, no controllers (linear)", False, "linear"),
+            (f"decosim {engine}, no controllers (hold)", False, "hold"),
+            (f"decosim {engine}, 3 ISMC (linear)", True, "linear"),
+        ):
+            t, d = decosim_run(args.stop, args.repeat, ctrl, inputs, engine)
+            rows.append((label, t, d))
     rows.append(("bare fmpy loop (hold)", t_bare, d_bare))
 
     print(
         f"3-floor building, h = {STEP:g} s, {args.stop:g} s = {n_steps} communication steps, "
         f"{fmu_steps} FMU-/subsystem-steps per run, best of {args.repeat}"
     )
-    print(f"{'variant':36s} {'time [s]':>9s} {'steps/s':>10s} {'vs bare':>8s} {'max|drift3| [mm]':>17s}")
+    print(f"{'variant':44s} {'time [s]':>9s} {'steps/s':>10s} {'vs bare':>8s} {'max|drift3| [mm]':>17s}")
     for label, t, d in rows:
-        print(f"{label:36s} {t:9.3f} {fmu_steps / t:10.0f} {t_bare / t:8.2f} {d * 1e3:17.4f}")
+        print(f"{label:44s} {t:9.3f} {fmu_steps / t:10.0f} {t_bare / t:8.2f} {d * 1e3:17.4f}")
 
 
 if __name__ == "__main__":

@@ -81,7 +81,15 @@ def run_system(
     asm = assemble(system)
     _write_json(out / "gains.json", asm.designs)
     runs: list[RunResult] = []
-    master = Master(asm.units, system.connections, system.step, system.scheme, system.record, system.inputs)
+    master = Master(
+        asm.units,
+        system.connections,
+        system.step,
+        system.scheme,
+        system.record,
+        system.inputs,
+        engine=system.engine,
+    )
     bar = None
     if progress:
         from tqdm import tqdm

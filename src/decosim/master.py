@@ -65,6 +65,12 @@ class Master:
     record : sequence of str, optional
         Signals to record (``inst.var``; outputs or connected inputs). Default:
         every output and connected input.
+    inputs : {"linear", "hold"}
+        Input interpolation of interpolating FMUs, or zero-order hold.
+    engine : {"auto", "python", "native"}
+        ``"native"``: the compiled loop of :mod:`decosim.engine.native` (a
+        :class:`ConfigError` if a unit or fault has no native form); ``"auto"``:
+        native where possible, else this Python loop; ``"python"``: always Python.
     """
 
     def __init__(
@@ -75,6 +81,7 @@ class Master:
         scheme: str = "gauss-seidel",
         record: Sequence[str] | None = None,
         inputs: str = "linear",
+        engine: str = "auto",
     ) -> None:
         if not step > 0:
             raise ConfigError(f"step must be positive, got {step}")
@@ -87,6 +94,9 @@ class Master:
         if inputs not in ("linear", "hold"):
             raise ConfigError(f"inputs must be 'linear' or 'hold', got {inputs!r}")
         self.inputs = inputs
+        if engine not in ("auto", "python", "native"):
+            raise ConfigError(f"engine must be 'auto', 'python' or 'native', got {engine!r}")
+        self.engine = engine
         self.record = None if record is None else tuple(record)
         # check the full wiring once, with every unit enabled
         self.graph = build_graph(self.units, self.connections)
@@ -213,6 +223,18 @@ class Master:
         step_order = [plans[name] for name in step_names]
         b_k = np.zeros(graph.size)  # buffer at t_k (after resolution)
         b_prev = np.zeros(graph.size)  # buffer at t_k-1
+        if self.engine != "python":  # the same loop in C when every unit and fault has a native form
+            from decosim.engine import native
+
+            why = native.unsupported(graph, manips, h, t0, stop)
+            if why is None:
+                return native.run(
+                    graph=graph, visits=visits, held=held, step_order=step_order, manips=manips,
+                    names=names, rec=rec, rec_idx=rec_idx, buf=buf, case=case, t0=t0, stop=stop,
+                    h=h, n_steps=n_steps, jacobi=jacobi, progress=progress,
+                )  # fmt: skip
+            if self.engine == "native":
+                raise ConfigError(f"engine 'native' cannot run case {case.name!r}: {why}")
 
         def gather(plan, t: float, source: np.ndarray) -> None:
             _, isl, src, fac, ofs, _, mans, _, _ = plan

@@ -152,6 +152,9 @@ class SystemSpec:
     inputs : str
         ``"linear"`` (interpolate/extrapolate continuous inputs where the FMU
         can) or ``"hold"`` (zero-order hold); see :mod:`decosim.master`.
+    engine : str
+        ``"auto"`` (the compiled loop of :mod:`decosim.engine` when every unit
+        and fault is supported, else Python), ``"native"`` or ``"python"``.
     components, connections : tuple
         The structure.
     faults : tuple of FaultSpec
@@ -171,6 +174,7 @@ class SystemSpec:
     connections: tuple[ConnectionSpec, ...] = ()
     scheme: str = "gauss-seidel"
     inputs: str = "linear"
+    engine: str = "auto"
     faults: tuple[FaultSpec, ...] = ()
     cases: tuple[CaseSpec, ...] = (CaseSpec("nominal"),)
     record: tuple[str, ...] | None = None
@@ -278,10 +282,13 @@ def parse_system(data: Mapping[str, Any], source: Path | None = None) -> SystemS
     inputs = _typed(sim.get("inputs", "linear"), str, f"{f}: simulation.inputs")
     if inputs not in ("linear", "hold"):
         raise ConfigError(f"{f}: simulation.inputs must be 'linear' or 'hold', got {inputs!r}")
-    extra = set(sim) - {"step", "stop", "scheme", "inputs"}
+    engine = _typed(sim.get("engine", "auto"), str, f"{f}: simulation.engine")
+    if engine not in ("auto", "native", "python"):
+        raise ConfigError(f"{f}: simulation.engine must be 'auto', 'native' or 'python', got {engine!r}")
+    extra = set(sim) - {"step", "stop", "scheme", "inputs", "engine"}
     if extra:
         raise ConfigError(
-            f"{f}: simulation: unknown field(s) {sorted(extra)}; allowed step, stop, scheme, inputs"
+            f"{f}: simulation: unknown field(s) {sorted(extra)}; allowed step, stop, scheme, inputs, engine"
         )
 
     comps: list[ComponentSpec] = []
@@ -374,6 +381,7 @@ def parse_system(data: Mapping[str, Any], source: Path | None = None) -> SystemS
         connections=tuple(conns),
         scheme=scheme,
         inputs=inputs,
+        engine=engine,
         faults=faults,
         cases=tuple(cases) or (CaseSpec("nominal"),),
         record=record,

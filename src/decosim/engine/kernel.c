@@ -1,0 +1,291 @@
+/* decosim native engine: the inner loop of decosim.master.Master.run in C.
+ *
+ * The plan (units, visits, faults, buffers) is built by decosim/engine/native.py
+ * and mirrors the Python engine step for step: the same FMI calls in the same
+ * order with the same values, and the same floating-point operations in the
+ * same order for gathers (factor, offset, faults), slopes and the ISMC
+ * controller. Compile with -ffp-contract=off so no multiply-add is fused.
+ *
+ * The kernel runs in chunks of communication steps (decosim_run); every state
+ * it needs across chunks lives in the plan (buffers, record indices, ISMC
+ * integrals, stuck values).
+ */
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "fmi2FunctionTypes.h"
+
+enum { KIND_FMU = 0, KIND_RECORD = 1, KIND_ISMC = 2 };
+enum { FAULT_STEP = 0, FAULT_STUCK = 1, FAULT_NOISE = 2 };
+enum { ERR_NONE = 0, ERR_SETREAL = 1, ERR_GETREAL = 2, ERR_DOSTEP = 3, ERR_SETDER = 4 };
+
+typedef struct {
+    int32_t kind;
+    int32_t in_start, in_n, out_start, out_n;
+    int32_t ft;         /* has feedthrough and connected inputs (plan[7]) */
+    int32_t continuous; /* continuous_outputs */
+    int32_t n_faults;
+    const int32_t *faults;   /* fault indices, applied in this order */
+    const int64_t *src;      /* in_n buffer indices of the sources */
+    const double *fac;       /* in_n or NULL */
+    const double *ofs;       /* in_n or NULL */
+    const double *scale;     /* in_n or NULL: no interpolation */
+    const uint8_t *newflag;  /* in_n: source already stepped (Gauss-Seidel) */
+    double *der;             /* in_n scratch: input derivatives */
+    /* FMU */
+    fmi2Component comp;
+    fmi2SetRealTYPE *set_real;
+    fmi2GetRealTYPE *get_real;
+    fmi2DoStepTYPE *do_step;
+    fmi2SetRealInputDerivativesTYPE *set_der;
+    const fmi2ValueReference *in_vr, *out_vr;
+    const fmi2Integer *der_order;
+    /* record: table[j] = value after j steps */
+    const double *table;
+    int64_t rec_k;
+    /* ISMC (m = 1) */
+    int32_t n_x;
+    const int64_t *pos; /* in_n positions of the bound inputs in x */
+    double *x;          /* n_x */
+    const double *k1, *g1, *m1;
+    double mu0, mu_x, beta;
+    int32_t latched;
+    double gx0, i1;
+} unit_t;
+
+typedef struct {
+    int32_t kind;
+    int64_t slot;
+    double K;
+    const uint8_t *active; /* n_steps + 1 */
+    const double *noise;   /* n_steps + 1 (noise only) */
+    int32_t held_set;
+    double held;
+} fault_t;
+
+typedef struct {
+    int32_t n_units;
+    unit_t *units;
+    int32_t n_visits;
+    const int32_t *visit_unit;
+    const uint8_t *visit_sets;
+    int32_t n_held;
+    const int32_t *held;
+    int32_t n_step;
+    const int32_t *step_order;
+    int32_t jacobi;
+    int32_t n_faults;
+    fault_t *faults;
+    int64_t size;
+    double *buf, *b_k, *b_prev;
+    int32_t n_rec;
+    const int64_t *rec_idx;
+    double *rec;
+    double t0, h;
+    int64_t n_steps;
+    /* progress and errors */
+    int64_t k;
+    int32_t done;
+    int32_t err_code, err_unit, err_status;
+} plan_t;
+
+static double manipulate(fault_t *f, int64_t k, double v)
+{
+    if (!f->active[k]) return v;
+    switch (f->kind) {
+    case FAULT_STEP:
+        return (1.0 - f->K) * v;
+    case FAULT_STUCK:
+        if (!f->held_set) {
+            f->held_set = 1;
+            f->held = v;
+        }
+        return f->held;
+    default:
+        return f->noise[k];
+    }
+}
+
+static void gather(plan_t *p, unit_t *u, int64_t k)
+{
+    double *buf = p->buf;
+    for (int32_t i = 0; i < u->in_n; i++) {
+        double v = buf[u->src[i]];
+        if (u->fac) v = v * u->fac[i];
+        if (u->ofs) v = v + u->ofs[i];
+        buf[u->in_start + i] = v;
+    }
+    for (int32_t j = 0; j < u->n_faults; j++) {
+        fault_t *f = &p->faults[u->faults[j]];
+        buf[f->slot] = manipulate(f, k, buf[f->slot]);
+    }
+}
+
+#define FAIL(code, idx, st)          \
+    do {                             \
+        p->err_code = (code);        \
+        p->err_unit = (idx);         \
+        p->err_status = (int32_t)st; \
+        return -1;                   \
+    } while (0)
+
+static int set_inputs(plan_t *p, int32_t idx)
+{
+    unit_t *u = &p->units[idx];
+    if (u->kind == KIND_FMU) {
+        if (u->in_n) {
+            fmi2Status st = u->set_real(u->comp, u->in_vr, (size_t)u->in_n, p->buf + u->in_start);
+            if (st > fmi2Warning) FAIL(ERR_SETREAL, idx, st);
+        }
+    } else if (u->kind == KIND_ISMC) {
+        for (int32_t i = 0; i < u->in_n; i++) u->x[u->pos[i]] = p->buf[u->in_start + i];
+    }
+    return 0;
+}
+
+static int set_slopes(plan_t *p, int32_t idx, int64_t k)
+{
+    unit_t *u = &p->units[idx];
+    if (!u->in_n) return 0;
+    const double *buf = p->buf, *bk = p->b_k, *bp = p->b_prev;
+    for (int32_t i = 0; i < u->in_n; i++) {
+        int64_t j = u->src[i];
+        double ahead = u->newflag[i] ? buf[j] : bk[j];
+        double behind = u->newflag[i] ? bk[j] : (k > 0 ? bp[j] : bk[j]);
+        u->der[i] = (ahead - behind) * u->scale[i];
+    }
+    fmi2Status st = u->set_der(u->comp, u->in_vr, (size_t)u->in_n, u->der_order, u->der);
+    if (st > fmi2Warning) FAIL(ERR_SETDER, idx, st);
+    return 0;
+}
+
+static double dot(const double *a, const double *x, int32_t n)
+{
+    double s = 0.0;
+    for (int32_t i = 0; i < n; i++) s += a[i] * x[i];
+    return s;
+}
+
+static int get_outputs(plan_t *p, int32_t idx)
+{
+    unit_t *u = &p->units[idx];
+    double *y = p->buf + u->out_start;
+    if (u->kind == KIND_FMU) {
+        fmi2Status st = u->get_real(u->comp, u->out_vr, (size_t)u->out_n, y);
+        if (st > fmi2Warning) FAIL(ERR_GETREAL, idx, st);
+    } else if (u->kind == KIND_RECORD) {
+        y[0] = u->table[u->rec_k];
+    } else {
+        const double *x = u->x;
+        double u_lin = dot(u->k1, x, u->n_x);
+        double gx = dot(u->g1, x, u->n_x);
+        double sigma = u->latched ? (gx - u->gx0) - u->i1 : 0.0;
+        double mu = u->mu0;
+        if (u->mu_x != 0.0) mu += u->mu_x * sqrt(dot(x, x, u->n_x));
+        double u_ism = -mu * sigma / (fabs(sigma) + u->beta);
+        y[0] = u_lin + u_ism;
+        y[1] = sigma;
+        y[2] = u_lin;
+        y[3] = u_ism;
+    }
+    return 0;
+}
+
+static int do_step(plan_t *p, int32_t idx, double t)
+{
+    unit_t *u = &p->units[idx];
+    if (u->kind == KIND_FMU) {
+        fmi2Status st = u->do_step(u->comp, t, p->h, fmi2True);
+        if (st > fmi2Warning) FAIL(ERR_DOSTEP, idx, st);
+    } else if (u->kind == KIND_RECORD) {
+        u->rec_k += 1;
+    } else {
+        if (!u->latched) {
+            u->gx0 = dot(u->g1, u->x, u->n_x);
+            u->latched = 1;
+        }
+        u->i1 += p->h * dot(u->m1, u->x, u->n_x);
+    }
+    return 0;
+}
+
+#define TRY(call)               \
+    do {                        \
+        if ((call) < 0) return -1; \
+    } while (0)
+
+/* Run communication points p->k, p->k + 1, ... until k_stop (exclusive, after
+ * the step) or the last point n_steps (then p->done = 1). Returns 0, or -1 on
+ * an FMI error (p->err_*; p->k is the step that failed). */
+int decosim_run(plan_t *p, int64_t k_stop)
+{
+    int64_t k = p->k;
+    double h = p->h;
+    double *buf = p->buf;
+    size_t nbytes = (size_t)p->size * sizeof(double);
+    for (;;) {
+        p->k = k;
+        double t = p->t0 + (double)k * h;
+        /* 1. resolve signals at t_k */
+        for (int32_t v = 0; v < p->n_visits; v++) {
+            int32_t idx = p->visit_unit[v];
+            if (p->visit_sets[v]) {
+                gather(p, &p->units[idx], k);
+                TRY(set_inputs(p, idx));
+            }
+            TRY(get_outputs(p, idx));
+        }
+        for (int32_t j = 0; j < p->n_held; j++) gather(p, &p->units[p->held[j]], k);
+        /* 2. record */
+        double *row = p->rec + k * (int64_t)p->n_rec;
+        for (int32_t j = 0; j < p->n_rec; j++)
+            if (p->rec_idx[j] >= 0) row[j] = buf[p->rec_idx[j]];
+        if (k == p->n_steps) {
+            p->done = 1;
+            return 0;
+        }
+        memcpy(p->b_prev, p->b_k, nbytes);
+        memcpy(p->b_k, buf, nbytes);
+        /* 3. step */
+        if (p->jacobi) {
+            for (int32_t s = 0; s < p->n_step; s++) {
+                int32_t idx = p->step_order[s];
+                unit_t *u = &p->units[idx];
+                if (!u->ft) TRY(set_inputs(p, idx));
+                if (u->scale) TRY(set_slopes(p, idx, k));
+            }
+            for (int32_t s = 0; s < p->n_step; s++) TRY(do_step(p, p->step_order[s], t));
+            for (int32_t s = 0; s < p->n_step; s++) TRY(get_outputs(p, p->step_order[s]));
+        } else {
+            for (int32_t s = 0; s < p->n_step; s++) {
+                int32_t idx = p->step_order[s];
+                unit_t *u = &p->units[idx];
+                if (!u->continuous || u->scale) {
+                    if (!u->ft) TRY(set_inputs(p, idx));
+                    if (u->scale) TRY(set_slopes(p, idx, k));
+                } else {
+                    gather(p, u, k);
+                    TRY(set_inputs(p, idx));
+                }
+                TRY(do_step(p, idx, t));
+                TRY(get_outputs(p, idx));
+            }
+        }
+        k += 1;
+        p->k = k;
+        if (k >= k_stop) return 0;
+    }
+}
+
+/* Layout check for the Python mirror of the structs. */
+int64_t decosim_sizes(int32_t which)
+{
+    switch (which) {
+    case 0: return (int64_t)sizeof(unit_t);
+    case 1: return (int64_t)sizeof(fault_t);
+    case 2: return (int64_t)sizeof(plan_t);
+    default: return -1;
+    }
+}
