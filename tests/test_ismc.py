@@ -12,7 +12,7 @@ from decosim.building import building_system
 from decosim.controllers.ismc import IsmcController, IsmcParameters, mu_from_bounds
 from decosim.linear_system import linear_system
 from decosim.master import Master
-from decosim.system import CaseSpec, ConnectionSpec, parse_system
+from decosim.system import ConnectionSpec, parse_system
 from decosim.units import PythonUnit
 
 # Printed after Eq. 3-85 (subsystems) and in section 3.4.4 (aggregate, which
@@ -176,4 +176,3 @@ def test_thesis_tuning_is_close_to_passive(floor_fmu) -> None:
         assert s == pytest.approx(p, rel=0.03)
         assert p < 0.8 * n
     assert np.max(np.abs(semi["floor1.u"])) <= 20.0 + 1e-9  # |u| <= mu = 20 N (Table 3-1)
-    _ = CaseSpec

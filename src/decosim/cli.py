@@ -106,7 +106,7 @@ def cmd_new(args: argparse.Namespace) -> int:
 
 
 def cmd_fmus(args: argparse.Namespace) -> int:
-    from decosim.fmus import available_models, build_all, fmu_path
+    from decosim.fmus import available_models, build_all
 
     if args.action == "list":
         for m in available_models():
@@ -114,7 +114,6 @@ def cmd_fmus(args: argparse.Namespace) -> int:
         return 0
     for path in build_all(rebuild=args.rebuild):
         print(path)
-    _ = fmu_path
     return 0
 
 
