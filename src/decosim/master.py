@@ -314,13 +314,8 @@ class Master:
                 if progress is not None and k % chunk == 0:
                     progress(k, n_steps)
         except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
-            partial = RunResult(
-                time=t0 + np.arange(k + 1) * h,
-                values=rec[: k + 1],
-                names=tuple(names),
-                case=case.name,
-                completed=False,
-                message=f"failed at t = {t:.6g} s (step {k}): {exc}",
+            partial = RunResult.truncated(
+                rec, names, case.name, t0, h, k, f"failed at t = {t:.6g} s (step {k}): {exc}"
             )
             raise SimulationError(f"case {case.name!r}: {partial.message}", partial) from exc
         if progress is not None:

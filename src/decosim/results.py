@@ -42,6 +42,20 @@ class RunResult:
     completed: bool = True
     message: str = ""
 
+    @classmethod
+    def truncated(
+        cls, rec: np.ndarray, names: Sequence[str], case: str, t0: float, h: float, k: int, message: str
+    ) -> RunResult:
+        """The rows ``0 … k`` of a run that stopped early (``completed=False``)."""
+        return cls(
+            time=t0 + np.arange(k + 1) * h,
+            values=rec[: k + 1],
+            names=tuple(names),
+            case=case,
+            completed=False,
+            message=message,
+        )
+
     def __getitem__(self, name: str) -> np.ndarray:
         """The recorded column ``name``."""
         try:

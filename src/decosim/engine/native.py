@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from decosim._filelock import locked
 from decosim.errors import FmuError, SimulationError
 from decosim.results import RunResult
 
@@ -135,21 +136,6 @@ _LIB: ct.CDLL | None = None
 _LIB_ERROR: str | None = None
 
 
-@contextlib.contextmanager
-def _locked(lock_file: Path):
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: rely on the atomic rename alone
-        yield
-        return
-    with open(lock_file, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 def _headers() -> Path:
     import fmpy
 
@@ -182,7 +168,7 @@ def kernel_path() -> Path:
     target = cache / f"kernel-{digest.hexdigest()[:16]}.so"
     if target.is_file():
         return target
-    with _locked(cache / ".kernel.lock"):
+    with locked(cache / ".kernel.lock"):
         if target.is_file():
             return target  # another process built it while we waited
         fd, tmp = tempfile.mkstemp(prefix=".kernel-", suffix=".so.part", dir=cache)
@@ -418,13 +404,8 @@ def run(
                 progress(k, n_steps)
     except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
         _sync(units, c_units, t0, h, plan.k)
-        partial = RunResult(
-            time=t0 + np.arange(k + 1) * h,
-            values=rec[: k + 1],
-            names=tuple(names),
-            case=case.name,
-            completed=False,
-            message=f"failed at t = {t:.6g} s (step {k}): {exc}",
+        partial = RunResult.truncated(
+            rec, names, case.name, t0, h, k, f"failed at t = {t:.6g} s (step {k}): {exc}"
         )
         raise SimulationError(f"case {case.name!r}: {partial.message}", partial) from exc
     _sync(units, c_units, t0, h, n_steps)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from decosim._filelock import locked
 from decosim._resources import data_dir
 from decosim.errors import FmuBuildError
 
@@ -649,21 +650,6 @@ def _source_hash(mo_file: Path) -> str:
     return digest.hexdigest()[:16]
 
 
-@contextlib.contextmanager
-def _locked(lock_file: Path):
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: rely on the atomic rename alone
-        yield
-        return
-    with open(lock_file, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 def fmu_path(model: str = "Floor", *, rebuild: bool = False) -> Path:
     """Return the FMU of a shipped model, building it on first use.
 
@@ -696,7 +682,7 @@ def fmu_path(model: str = "Floor", *, rebuild: bool = False) -> Path:
     target = cache / f"{model}-{_source_hash(mo_file)}.fmu"
     if target.is_file() and not rebuild:
         return target
-    with _locked(cache / f".{model}.lock"):
+    with locked(cache / f".{model}.lock"):
         if target.is_file() and not rebuild:
             return target  # another process built it while we waited
         with tempfile.TemporaryDirectory(prefix=f".{model}-", dir=cache) as tmp:
