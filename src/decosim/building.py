@@ -17,10 +17,26 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["THESIS_CASES", "building_system", "building_toml", "floor_names"]
+__all__ = ["SCENARIO_2732", "THESIS_CASES", "building_system", "building_toml", "floor_names"]
 
 _K = (1.6e6, 1.8e6, 1.6e6)
 _C = (7.2e3, 5.16e3, 7.2e3)
+
+#: Section 2.7.3.2's actuator scenario on floor 1 (Fig. 2-19): normal 0-5 s, stuck 5-10 s,
+#: uniform noise in [0, 8000] replacing the command 10-12 s, normal 12-18 s, failure after 18 s.
+SCENARIO_2732: tuple[dict[str, Any], ...] = (
+    {"target": "floor1.u", "kind": "stuck", "start": 5.0, "stop": 10.0},
+    {
+        "target": "floor1.u",
+        "kind": "noise",
+        "start": 10.0,
+        "stop": 12.0,
+        "low": 0.0,
+        "high": 8000.0,
+        "seed": 1,
+    },
+    {"target": "floor1.u", "kind": "step", "K": 1.0, "start": 18.0},
+)
 
 #: The cases of section 3.4.1/3.4.2: (name, damper mode, controllers on, faulty floors, K).
 THESIS_CASES: tuple[tuple[str, int, bool, tuple[int, ...], float], ...] = (
@@ -54,6 +70,7 @@ def building_system(
     cases: str = "thesis",
     fault_start: float = 0.0,
     ismc: str = "thesis",
+    scenario_2732: bool = False,
     name: str | None = None,
 ) -> dict[str, Any]:
     """The system table (as :func:`decosim.system.parse_system` takes it).
@@ -80,6 +97,13 @@ def building_system(
         The seven cases of section 3.4.1/3.4.2, or one nominal case.
     fault_start : float
         Onset of the fault cases [s].
+    scenario_2732 : bool
+        Add the case ``"stuck/noise/failure floor 1"``: the actuator scenario of
+        section 2.7.3.2 (:data:`SCENARIO_2732`) applied to the ISMC loop. With
+        the Eq. 3-78 damper a command stuck at a negative value gives the
+        damper a negative viscous term ``c1 u v`` (about -1e5 N s/m at -2 kN),
+        so the stuck floor is unstable whatever the controllers do; the case is
+        therefore not in the built-in examples.
     ismc : {"thesis", "bound"}
         Switching gain of the ISM part. ``"thesis"``: ``mu = 20 N``,
         ``beta = 0.2`` — the thesis gives beta and a control force of
@@ -182,6 +206,14 @@ def building_system(
                     {"target": f"floor{f}.u", "kind": "step", "K": K, "start": fault_start} for f in faulty
                 ]
             case_list.append(case)
+        if scenario_2732 and controllers:
+            case_list.append(
+                {
+                    "name": "stuck/noise/failure floor 1",
+                    "parameters": {fl: {"damper_mode": 2} for fl in floors},
+                    "faults": [dict(f) for f in SCENARIO_2732],
+                }
+            )
     return {
         "name": name or f"building-{n_floors}",
         "simulation": {"step": step, "stop": stop, "scheme": "gauss-seidel"},
