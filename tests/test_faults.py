@@ -183,3 +183,29 @@ def test_fault_on_output_or_unconnected_input_is_rejected() -> None:
         _run(FaultSpec("src.y", "step", K=0.5, where="sys.toml: faults[0]"))
     with pytest.raises(ConfigError, match=r"faults\[0\]\.target"):
         _run(FaultSpec("sink.v", "step", K=0.5, where="sys.toml: faults[0]"))
+
+
+def test_section_2732_scenario_reaches_the_plant_as_specified(floor_fmu) -> None:
+    """Fig. 2-19's actuator story on floor 1: stuck 5-10 s, noise [0, 8000] 10-12 s, failure after 18 s."""
+    from decosim.assembly import assemble
+    from decosim.building import building_system
+    from decosim.master import Master
+    from decosim.system import parse_system
+
+    table = building_system(3, scale=0.1, stop=20.0, ismc="bound", scenario_2732=True, cases="thesis")
+    case = next(c for c in table["cases"] if c["name"] == "stuck/noise/failure floor 1")
+    # passive plants ignore u, so the loop stays bounded and the command itself can be checked
+    case["parameters"] = {f"floor{i}": {"damper_mode": 1} for i in (1, 2, 3)}
+    system = parse_system(table)
+    asm = assemble(system)
+    spec = next(c for c in system.cases if c.name == "stuck/noise/failure floor 1")
+    with Master(asm.units, system.connections, system.step, system.scheme, system.record) as m:
+        res = m.run(system.stop, spec)
+    t, u, cmd = res.time, res["floor1.u"], res["ctrl1.u_lin"] + res["ctrl1.u_ism"]
+    normal = (t < 5.0) | ((t >= 12.0) & (t < 18.0))
+    np.testing.assert_array_equal(u[normal], cmd[normal])
+    stuck = (t >= 5.0) & (t < 10.0)
+    assert np.all(u[stuck] == cmd[np.argmax(t >= 5.0)])
+    noisy = (t >= 10.0) & (t < 12.0)
+    assert u[noisy].min() >= 0.0 and u[noisy].max() <= 8000.0 and np.std(u[noisy]) > 1000.0
+    assert np.all(u[t >= 18.0] == 0.0)
