@@ -250,3 +250,16 @@ def test_run_system_keeps_partial_results_of_a_failing_fmu(tmp_path, floor_fmu) 
     assert status["cases"]["nominal"]["completed"] is False
     assert "floor1" in status["cases"]["nominal"]["error"]
     assert "doStep" in status["cases"]["nominal"]["error"]
+
+
+def test_default_recording_has_the_same_columns_in_every_case() -> None:
+    from decosim.system import CaseSpec
+
+    units = [Counter("src"), Delay("d1"), Delay("d2")]
+    conns = [ConnectionSpec("src.y", "d1.u"), ConnectionSpec("d1.y", "d2.u")]
+    m = Master(units, conns, 0.1)
+    full = m.run(0.5)
+    part = m.run(0.5, CaseSpec("no d2", disable=("d2",)))
+    assert full.names == part.names
+    assert np.all(np.isnan(part["d2.u"]))
+    np.testing.assert_array_equal(part["d2.y"], 0.0)  # a disabled unit's outputs read 0

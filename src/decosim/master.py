@@ -107,7 +107,7 @@ class Master:
 
     def _record_index(self, graph: Graph) -> tuple[list[str], np.ndarray]:
         if self.record is None:
-            names = list(graph.slots)
+            names = list(self.graph.slots)  # the same columns in every case (NaN where disabled)
         else:
             names = list(self.record)
             missing = [n for n in names if n not in self.graph.slots]
