@@ -118,7 +118,7 @@ def building_system(
         as the MR-damper model stays valid: its effective gain
         ``h0 + c1 v + k1 x`` (Eq. 3-78) changes sign for ``|x| > 2.9 mm`` or
         ``|v| > 19 mm/s``, so with the full El Centro record the forces the ISM
-        needs (~0.1 MN on floor 1) destabilise the damper; the
+        needs (about 50 kN on floor 1) destabilise the damper; the
         ``building-moderate`` example uses 10 % of the record.
     """
     if n_floors < 1:
