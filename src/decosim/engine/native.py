@@ -136,15 +136,6 @@ _LIB: ct.CDLL | None = None
 _LIB_ERROR: str | None = None
 
 
-def _headers() -> Path:
-    import fmpy
-
-    inc = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (inc / "fmi2FunctionTypes.h").is_file():
-        raise RuntimeError(f"FMI 2 headers not found in {inc} (fmpy's c-code folder)")
-    return inc
-
-
 def kernel_path() -> Path:
     """Compile the kernel if needed and return the shared library's path.
 
@@ -153,10 +144,10 @@ def kernel_path() -> Path:
     RuntimeError
         If the compiler cannot be run or fails (with the tail of its output).
     """
-    from decosim.fmus import cache_dir
+    from decosim.fmus.build import cache_dir, fmi_headers
 
     src = Path(__file__).with_name("kernel.c")
-    inc = _headers()
+    inc = fmi_headers()
     cc = os.environ.get("CC", "gcc")
     digest = hashlib.sha256()
     digest.update(src.read_bytes())
@@ -204,7 +195,7 @@ def _kernel() -> ct.CDLL | None:
             if sizes != want:
                 raise RuntimeError(f"struct layout mismatch between kernel.c {sizes} and native.py {want}")
             _LIB = lib
-        except (OSError, RuntimeError) as exc:
+        except (OSError, RuntimeError, FmuError) as exc:
             _LIB_ERROR = str(exc)
     return _LIB
 

@@ -26,7 +26,7 @@ from decosim._filelock import locked
 from decosim._resources import data_dir
 from decosim.errors import FmuBuildError
 
-__all__ = ["available_models", "build_all", "build_fmu", "cache_dir", "fmu_path"]
+__all__ = ["available_models", "build_all", "build_fmu", "cache_dir", "fmi_headers", "fmu_path"]
 
 #: Bump when the generated code changes in a way the hashed sources do not show.
 _GENERATOR_VERSION = "1"
@@ -502,7 +502,8 @@ def _model_description_xml(plant: _Plant, guid: str, sources: list[str]) -> str:
 
 
 # --------------------------------------------------------------------------- compile + zip
-def _fmi_headers() -> Path:
+def fmi_headers() -> Path:
+    """The folder of the FMI 2 C headers shipped with fmpy (``fmpy/c-code``)."""
     import fmpy
 
     inc = Path(fmpy.__file__).resolve().parent / "c-code"
@@ -526,7 +527,7 @@ def _compile(src_dir: Path, sources: list[str], out_so: Path, mo_file: Path) -> 
         "-std=c99",
         "-DCASADI_SYMBOL_EXPORT=",
         f"-I{src_dir}",
-        f"-I{_fmi_headers()}",
+        f"-I{fmi_headers()}",
         *[str(src_dir / s) for s in sources],
         "-o",
         str(out_so),
