@@ -75,3 +75,32 @@ def test_unknown_algorithm_is_a_clear_error(capsys, floor_fmu) -> None:
     assert main(["design", "building-quick", "-a", "9-9"]) == 2
     err = capsys.readouterr().err
     assert "unknown algorithm '9-9'" in err and "3-2" in err
+
+
+def test_one_shot_design_on_the_fly_sees_every_subsystem(floor_fmu) -> None:
+    """`design = "3-4"` in the controllers designs one problem over all three floors."""
+    from decosim.assembly import assemble
+    from decosim.design.state_feedback import alg_3_4
+    from decosim.system import parse_system
+
+    table = building_system(3, stop=0.01, cases="nominal", design="3-4")
+    asm = assemble(parse_system(table))
+    objs = {name: d["design"]["objective"]["eps"] for name, d in asm.designs.items()}
+    assert len(set(objs.values())) == 1  # the shared eps of the one-shot problem
+    # and it is the same problem as designing the three nominal models at once
+    from decosim.design.model import SubsystemModel
+
+    subs = [SubsystemModel(n, d["A"], d["B"], E=d["E"]) for n, d in asm.designs.items()]
+    ref = alg_3_4(subs)
+    for (name, d), r in zip(asm.designs.items(), ref, strict=True):
+        np.testing.assert_allclose(d["design"]["objective"]["eps"], r.objective["eps"], rtol=1e-6)
+
+
+def test_overlapping_design_is_refused_for_an_ismc_controller(floor_fmu) -> None:
+    from decosim.assembly import assemble
+    from decosim.errors import ConfigError
+    from decosim.system import parse_system
+
+    table = building_system(3, stop=0.01, cases="nominal", design="3-6")
+    with pytest.raises(ConfigError, match="overlapping gains"):
+        assemble(parse_system(table))

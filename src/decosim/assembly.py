@@ -11,6 +11,8 @@ the named LMI algorithm (default Algorithm 3-2) unless given by hand, and
 
 from __future__ import annotations
 
+import inspect
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,9 +90,21 @@ def _gains_from_file(value: Any, controller: str, plant: str, system: SystemSpec
     return np.asarray(sub["gains"]["k"], float)
 
 
-def _design_ismc(
-    spec: ComponentSpec, system: SystemSpec, units: Mapping[str, Unit]
-) -> tuple[IsmcController, dict[str, Any]]:
+@dataclass
+class _Nominal:
+    """One ISMC controller's plant model, before its gains are known."""
+
+    spec: ComponentSpec
+    plant: FmuUnit
+    states: tuple[str, ...]
+    A: np.ndarray
+    B: np.ndarray
+    E: np.ndarray | None
+    record: dict[str, Any]
+
+
+def _nominal(spec: ComponentSpec, units: Mapping[str, Unit]) -> _Nominal:
+    """Linearise the controller's own plant FMU: ``(A_i, B_i, E_i)`` (Eq. 3-1)."""
     o = spec.options
     w = spec.where
     plant = units.get(o["plant"])
@@ -116,30 +130,72 @@ def _design_ismc(
     record: dict[str, Any] = {"plant": plant.name, "A": A.tolist(), "B": B.tolist()}
     if E is not None:
         record["E"] = E.tolist()
+    return _Nominal(spec, plant, states, A, B, E, record)
 
-    # linear gain ---------------------------------------------------------------
-    if "gains" in o:
-        try:
-            k = np.asarray(o["gains"], float).reshape(B.shape[1], A.shape[0])
-        except ValueError as exc:
-            raise ConfigError(
-                f"{w}.gains: expected a {B.shape[1]}x{A.shape[0]} matrix, got {o['gains']!r}"
-            ) from exc
-        record["design"] = {"algorithm": "given"}
-    elif "gains_from" in o:
-        k = _gains_from_file(o["gains_from"], spec.name, plant.name, system, w)
-        k = k.reshape(B.shape[1], A.shape[0])
-        record["design"] = {"algorithm": "file", "file": str(o["gains_from"])}
-    else:
-        alg = str(o.get("design", "3-2"))
-        from decosim.design import registry
-        from decosim.design.model import SubsystemModel
 
+def _design_gains(noms: list[_Nominal], system: SystemSpec) -> dict[str, np.ndarray]:
+    """The linear gain ``k_i`` of every controller: given, from a file, or designed.
+
+    Controllers that name the same algorithm (and options) are designed in one
+    call, so a one-shot algorithm (3-3/3-4, Eqs. 3-43 … 3-48) really sees all of
+    its subsystems together; per-subsystem algorithms give the same result either way.
+    """
+    from decosim.design import registry
+    from decosim.design.model import SubsystemModel
+
+    gains: dict[str, np.ndarray] = {}
+    groups: dict[tuple[str, str], list[_Nominal]] = {}
+    for nm in noms:
+        o, w = nm.spec.options, nm.spec.where
+        m, n = nm.B.shape[1], nm.A.shape[0]
+        if "gains" in o:
+            try:
+                gains[nm.spec.name] = np.asarray(o["gains"], float).reshape(m, n)
+            except ValueError as exc:
+                raise ConfigError(f"{w}.gains: expected a {m}x{n} matrix, got {o['gains']!r}") from exc
+            nm.record["design"] = {"algorithm": "given"}
+        elif "gains_from" in o:
+            k = _gains_from_file(o["gains_from"], nm.spec.name, nm.plant.name, system, w)
+            gains[nm.spec.name] = k.reshape(m, n)
+            nm.record["design"] = {"algorithm": "file", "file": str(o["gains_from"])}
+        else:
+            alg = str(o.get("design", "3-2"))
+            opts = o.get("design_options", {})
+            if not isinstance(opts, dict):
+                raise ConfigError(f"{w}.design_options: expected a table")
+            groups.setdefault((alg, json.dumps(opts, sort_keys=True)), []).append(nm)
+    for (alg, opts_text), members in groups.items():
+        w = members[0].spec.where
         func = registry.algorithm(alg, where=f"{w}.design")
-        opts = o.get("design_options", {})
-        res = func([SubsystemModel(spec.name, A, B, E=E)], **opts)[0]
-        k = np.asarray(res.gains["k"], float)
-        record["design"] = res.to_dict()
+        if next(iter(inspect.signature(func).parameters)) == "model":
+            raise ConfigError(
+                f"{w}.design: Algorithm {alg} designs overlapping gains from the known "
+                "interconnections (Eqs. 3-51, 3-67): each controller would need the other "
+                "subsystems' states, which an ismc controller does not see; get the gains with "
+                f"`decosim design -a {alg}` (algorithms for ismc: 3-1 … 3-4)"
+            )
+        subs = [SubsystemModel(nm.spec.name, nm.A, nm.B, E=nm.E) for nm in members]
+        try:
+            results = func(subs, **json.loads(opts_text))
+        except TypeError as exc:
+            raise ConfigError(f"{w}.design_options: {exc}") from exc
+        for nm, res in zip(members, results, strict=True):
+            if "k" not in res.gains:
+                raise ConfigError(
+                    f"{nm.spec.where}.design: Algorithm {alg} gives no state-feedback gain k "
+                    f"(gains: {', '.join(res.gains)}); an ismc controller needs one"
+                )
+            gains[nm.spec.name] = np.asarray(res.gains["k"], float)
+            nm.record["design"] = res.to_dict()
+    return gains
+
+
+def _build_ismc(
+    nm: _Nominal, k: np.ndarray, system: SystemSpec, units: Mapping[str, Unit]
+) -> tuple[IsmcController, dict[str, Any]]:
+    spec, o, w = nm.spec, nm.spec.options, nm.spec.where
+    B, E = nm.B, nm.E
+    record = nm.record
     record["k"] = k.tolist()
 
     # switching gain and boundary layer ----------------------------------------
@@ -168,10 +224,10 @@ def _design_ismc(
     if beta == "auto":
         beta = max(system.step * mu0, 1e-12)
     beta = _float(beta, f"{w}.beta")
-    p = IsmcParameters(A=A, B=B, k=k, mu0=mu0, mu_x=mu_x, beta=beta)
+    p = IsmcParameters(A=nm.A, B=B, k=k, mu0=mu0, mu_x=mu_x, beta=beta)
     p.check(system.step, w)
     record.update({"mu0": mu0, "mu_x": mu_x, "beta": beta, "G": p.G.tolist()})
-    return IsmcController(spec.name, p, states), record
+    return IsmcController(spec.name, p, nm.states), record
 
 
 def assemble(system: SystemSpec) -> Assembly:
@@ -196,7 +252,8 @@ def assemble(system: SystemSpec) -> Assembly:
             except RecordError as exc:
                 raise RecordError(f"{spec.where}.record: {exc}") from exc
             units[spec.name] = RecordUnit(spec.name, rec, system.step)
-    for spec in system.components:
-        if spec.type == "ismc":
-            units[spec.name], designs[spec.name] = _design_ismc(spec, system, units)
+    noms = [_nominal(spec, units) for spec in system.components if spec.type == "ismc"]
+    gains = _design_gains(noms, system)
+    for nm in noms:
+        units[nm.spec.name], designs[nm.spec.name] = _build_ismc(nm, gains[nm.spec.name], system, units)
     return Assembly([units[c.name] for c in system.components], designs)
