@@ -92,7 +92,7 @@ def test_one_shot_design_on_the_fly_sees_every_subsystem(floor_fmu) -> None:
 
     subs = [SubsystemModel(n, d["A"], d["B"], E=d["E"]) for n, d in asm.designs.items()]
     ref = alg_3_4(subs)
-    for (name, d), r in zip(asm.designs.items(), ref, strict=True):
+    for d, r in zip(asm.designs.values(), ref, strict=True):
         np.testing.assert_allclose(d["design"]["objective"]["eps"], r.objective["eps"], rtol=1e-6)
 
 
