@@ -57,6 +57,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     from decosim.experiment import run_system
 
     system = _system(args.system)
+    if args.design:
+        import dataclasses
+
+        comps = tuple(
+            dataclasses.replace(
+                c,
+                options={
+                    **{k: v for k, v in c.options.items() if k not in ("gains", "gains_from")},
+                    "design": args.design,
+                },
+            )
+            if c.type == "ismc"
+            else c
+            for c in system.components
+        )
+        system = dataclasses.replace(system, components=comps)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{system.name}-{stamp}"
     print(
@@ -149,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--case", action="append", help="run only this case (repeatable)")
     r.add_argument("--no-figures", action="store_true", help="do not write PNG figures")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument(
+        "--design", metavar="ALG", help="design every ISMC controller's linear part with this algorithm"
+    )
     r.set_defaults(func=cmd_run)
     e = sub.add_parser("examples", help="list the built-in examples")
     e.set_defaults(func=cmd_examples)
