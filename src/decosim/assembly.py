@@ -101,6 +101,12 @@ class _Nominal:
     B: np.ndarray
     E: np.ndarray | None
     record: dict[str, Any]
+    # known interconnections (section 3.3.2): extra inputs w and Z_i = Z w
+    extra: tuple[str, ...] = ()
+    extra_sources: tuple[str, ...] = ()
+    extra_feedthrough: tuple[str, ...] = ()
+    Z: np.ndarray | None = None
+    columns: dict[str, int] = field(default_factory=dict)  # plant -> first column of its states in w
 
 
 def _nominal(spec: ComponentSpec, units: Mapping[str, Unit]) -> _Nominal:
@@ -133,7 +139,100 @@ def _nominal(spec: ComponentSpec, units: Mapping[str, Unit]) -> _Nominal:
     return _Nominal(spec, plant, states, A, B, E, record)
 
 
-def _design_gains(noms: list[_Nominal], system: SystemSpec) -> dict[str, np.ndarray]:
+def _known_interconnections(noms: list[_Nominal], system: SystemSpec) -> Any:
+    """Give every ``interconnections = "known"`` controller its ``Z_i`` (Eq. 3-51).
+
+    The interconnections come from linearising every controlled plant and
+    closing the plant-to-plant connections (:mod:`decosim.linear_system`):
+    ``Z_i = sum_j L_ij x_j + B_ij u_j`` (Eq. 3-50). The controller's extra
+    inputs are every other controlled plant's states (``<plant>_<state>``) and
+    the commands of the controllers whose ``B_ij`` is not zero (``<ctrl>_u``);
+    each must be connected in the system file.
+
+    Returns
+    -------
+    InterconnectedModel or None
+        The model (for overlapping designs), or None if no controller asks.
+    """
+    modes = {}
+    for nm in noms:
+        mode = nm.spec.options.get("interconnections", "unknown")
+        if mode not in ("unknown", "known"):
+            raise ConfigError(
+                f"{nm.spec.where}.interconnections: expected 'unknown' or 'known', got {mode!r}"
+            )
+        modes[nm.spec.name] = mode
+    if "known" not in modes.values():
+        return None
+    from decosim.linear_system import linear_system
+
+    by_plant = {nm.plant.name: nm for nm in noms}
+    lin = linear_system(
+        system,
+        {p: nm.plant for p, nm in by_plant.items()},
+        overrides={p: dict(nm.spec.options.get("linearize_parameters", {})) for p, nm in by_plant.items()},
+    )
+    inputs = {p: nm.spec.options.get("input", "u") for p, nm in by_plant.items()}
+    model = lin.interconnected(inputs)
+    plants = [s.name for s in model.subsystems]
+    connected = {(c.src, c.dst) for c in system.connections}
+    for i, p in enumerate(plants):
+        nm = by_plant[p]
+        if modes[nm.spec.name] != "known":
+            continue
+        names, sources, blocks, ft = [], [], [], []
+        col = 0
+        for j, q in enumerate(plants):
+            if j == i:
+                continue
+            nm.columns[q] = col
+            for s in lin.models[q].states:
+                names.append(f"{q}_{s}")
+                sources.append(f"{q}.{s}")
+                ft.append(f"{q}_{s}")
+            blocks.append(model.L.get((i, j), np.zeros((model.subsystems[i].n, model.subsystems[j].n))))
+            col += model.subsystems[j].n
+        for j, q in enumerate(plants):
+            Bc = model.Bc.get((i, j))
+            if j == i or Bc is None:
+                continue
+            ctrl = by_plant[q].spec.name
+            m = model.subsystems[j].m
+            outs = ["u"] if m == 1 else [f"u{r + 1}" for r in range(m)]
+            names += [f"{ctrl}_{o}" for o in outs]
+            sources += [f"{ctrl}.{o}" for o in outs]
+            blocks.append(Bc)
+        missing = [
+            f"{s} -> {nm.spec.name}.{n}"
+            for s, n in zip(sources, names, strict=True)
+            if (s, f"{nm.spec.name}.{n}") not in connected
+        ]
+        if missing:
+            raise ConfigError(
+                f"{nm.spec.where}: known interconnections need these connections: {', '.join(missing)}"
+            )
+        nm.extra, nm.extra_sources, nm.extra_feedthrough = tuple(names), tuple(sources), tuple(ft)
+        nm.Z = np.hstack(blocks) if blocks else np.zeros((nm.A.shape[0], 0))
+        nm.record["interconnections"] = {"inputs": list(names), "Z": nm.Z.tolist()}
+    return model
+
+
+def _row_to_inputs(nm: _Nominal, model: Any, row: np.ndarray) -> np.ndarray:
+    """Reorder an aggregate gain row block ``K_i`` (m x sum n_j) to the inputs ``[x_i; w]``."""
+    offs = np.concatenate([[0], np.cumsum([s.n for s in model.subsystems])])
+    names = [s.name for s in model.subsystems]
+    i = names.index(nm.plant.name)
+    k = np.zeros((row.shape[0], nm.A.shape[0] + (0 if nm.Z is None else nm.Z.shape[1])))
+    k[:, : nm.A.shape[0]] = row[:, offs[i] : offs[i + 1]]
+    n = nm.A.shape[0]
+    for j, q in enumerate(names):
+        if j != i:
+            c = n + nm.columns[q]
+            k[:, c : c + (offs[j + 1] - offs[j])] = row[:, offs[j] : offs[j + 1]]
+    return k
+
+
+def _design_gains(noms: list[_Nominal], system: SystemSpec, known_model: Any = None) -> dict[str, np.ndarray]:
     """The linear gain ``k_i`` of every controller: given, from a file, or designed.
 
     Controllers that name the same algorithm (and options) are designed in one
@@ -167,19 +266,31 @@ def _design_gains(noms: list[_Nominal], system: SystemSpec) -> dict[str, np.ndar
     for (alg, opts_text), members in groups.items():
         w = members[0].spec.where
         func = registry.algorithm(alg, where=f"{w}.design")
-        if next(iter(inspect.signature(func).parameters)) == "model":
-            raise ConfigError(
-                f"{w}.design: Algorithm {alg} designs overlapping gains from the known "
-                "interconnections (Eqs. 3-51, 3-67): each controller would need the other "
-                "subsystems' states, which an ismc controller does not see; get the gains with "
-                f"`decosim design -a {alg}` (algorithms for ismc: 3-1 … 3-4)"
-            )
         subs = [SubsystemModel(nm.spec.name, nm.A, nm.B, E=nm.E) for nm in members]
+        overlapping = next(iter(inspect.signature(func).parameters)) == "model"
+        if overlapping:
+            if (
+                known_model is None
+                or any(nm.Z is None for nm in members)
+                or len(members) != len(known_model.subsystems)
+            ):
+                raise ConfigError(
+                    f"{w}.design: Algorithm {alg} designs overlapping gains from the known "
+                    "interconnections (Eqs. 3-51, 3-67): every controller of the system must say "
+                    '`interconnections = "known"` and use it (each then sees the other subsystems\' '
+                    "states); or get the gains with `decosim design`"
+                )
+            order = {s.name: i for i, s in enumerate(known_model.subsystems)}
+            members = sorted(members, key=lambda nm: order[nm.plant.name])
         try:
-            results = func(subs, **json.loads(opts_text))
+            results = func(known_model if overlapping else subs, **json.loads(opts_text))
         except TypeError as exc:
             raise ConfigError(f"{w}.design_options: {exc}") from exc
         for nm, res in zip(members, results, strict=True):
+            if overlapping:
+                gains[nm.spec.name] = _row_to_inputs(nm, known_model, np.asarray(res.info["K_row"], float))
+                nm.record["design"] = res.to_dict()
+                continue
             if "k" not in res.gains:
                 raise ConfigError(
                     f"{nm.spec.where}.design: Algorithm {alg} gives no state-feedback gain k "
@@ -224,10 +335,11 @@ def _build_ismc(
     if beta == "auto":
         beta = max(system.step * mu0, 1e-12)
     beta = _float(beta, f"{w}.beta")
-    p = IsmcParameters(A=nm.A, B=B, k=k, mu0=mu0, mu_x=mu_x, beta=beta)
+    p = IsmcParameters(A=nm.A, B=B, k=k, mu0=mu0, mu_x=mu_x, beta=beta, Z=nm.Z)
     p.check(system.step, w)
     record.update({"mu0": mu0, "mu_x": mu_x, "beta": beta, "G": p.G.tolist()})
-    return IsmcController(spec.name, p, nm.states), record
+    record["k"] = p.k.tolist()
+    return IsmcController(spec.name, p, nm.states, nm.extra, nm.extra_feedthrough), record
 
 
 def assemble(system: SystemSpec) -> Assembly:
@@ -253,7 +365,8 @@ def assemble(system: SystemSpec) -> Assembly:
                 raise RecordError(f"{spec.where}.record: {exc}") from exc
             units[spec.name] = RecordUnit(spec.name, rec, system.step)
     noms = [_nominal(spec, units) for spec in system.components if spec.type == "ismc"]
-    gains = _design_gains(noms, system)
+    known_model = _known_interconnections(noms, system)
+    gains = _design_gains(noms, system, known_model)
     for nm in noms:
         units[nm.spec.name], designs[nm.spec.name] = _build_ismc(nm, gains[nm.spec.name], system, units)
     return Assembly([units[c.name] for c in system.components], designs)

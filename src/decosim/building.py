@@ -71,6 +71,7 @@ def building_system(
     fault_start: float = 0.0,
     ismc: str = "thesis",
     scenario_2732: bool = False,
+    interconnections: str = "unknown",
     name: str | None = None,
 ) -> dict[str, Any]:
     """The system table (as :func:`decosim.system.parse_system` takes it).
@@ -97,6 +98,11 @@ def building_system(
         The seven cases of section 3.4.1/3.4.2, or one nominal case.
     fault_start : float
         Onset of the fault cases [s].
+    interconnections : {"unknown", "known"}
+        ``"known"`` (section 3.3.2): every controller also receives the other
+        floors' ``x``, ``v`` and the command of the controller above, uses the
+        known ``Z_i`` in its sliding surface (Eq. 3-51) and can take the
+        overlapping gains of Algorithm 3-6 (``design="3-6"``, section 3.4.4).
     scenario_2732 : bool
         Add the case ``"stuck/noise/failure floor 1"``: the actuator scenario of
         section 2.7.3.2 (:data:`SCENARIO_2732`) applied to the ISMC loop. With
@@ -184,6 +190,14 @@ def building_system(
             conns.append({"from": f"{fl}.x", "to": f"{c}.x"})
             conns.append({"from": f"{fl}.v", "to": f"{c}.v"})
             conns.append({"from": f"{c}.u", "to": f"{fl}.u"})
+            if interconnections == "known":
+                comps[-1]["interconnections"] = "known"
+                for j, other in enumerate(floors, start=1):
+                    if j != i:
+                        for v in ("x", "v"):
+                            conns.append({"from": f"{other}.{v}", "to": f"{c}.{other}_{v}"})
+                if i < n_floors:  # the damper above acts on this floor: B_i,i+1 u_i+1 (Eq. 3-82)
+                    conns.append({"from": f"ctrl{i + 1}.u", "to": f"{c}.ctrl{i + 1}_u"})
     signals = ["ground.value"]
     for i, fl in enumerate(floors, start=1):
         signals += [f"{fl}.{v}" for v in ("x", "v", "drift", "f")]

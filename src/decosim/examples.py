@@ -23,6 +23,11 @@ EXAMPLES: dict[str, tuple[str, Callable[[], dict[str, Any]]]] = {
         "Eq. 3-12 bounds: the ISM holds the sliding mode, also with 70 % faults",
         lambda: building_system(3, scale=0.1, stop=20.0, ismc="bound", name="building-moderate"),
     ),
+    "building-overlapping": (
+        "the building-elcentro cases with known interconnections (section 3.4.4): sliding surface "
+        "Eq. 3-51 and overlapping gains of Algorithm 3-6",
+        lambda: building_system(3, design="3-6", interconnections="known", name="building-overlapping"),
+    ),
     "building-quick": (
         "the same building, first 10 s of the record, no damper / passive / semi-active / 70% fault",
         lambda: _quick(),

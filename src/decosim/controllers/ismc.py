@@ -55,6 +55,12 @@ class IsmcParameters:
         Boundary-layer constant (> 0).
     G : ndarray, optional
         Sliding-surface matrix; default ``B^+`` (``G B`` must be invertible).
+    Z : ndarray, optional
+        Known interconnections (section 3.3.2): ``Z_i = Z w`` enters the integral
+        of Eq. 3-51, where ``w`` are the controller's extra inputs after its own
+        ``n`` states (other subsystems' states and commands, n x len(w)).
+        With ``Z`` given, ``k`` may also act on ``w`` (m x (n + len(w))): the
+        overlapping gains of Algorithm 3-6 (Eq. 3-65).
     """
 
     A: np.ndarray
@@ -64,11 +70,37 @@ class IsmcParameters:
     beta: float
     mu_x: float = 0.0
     G: np.ndarray | None = field(default=None)
+    Z: np.ndarray | None = field(default=None)
+
+    @property
+    def n_inputs(self) -> int:
+        """Length of the controller's input vector ``[x_i; w]``."""
+        return self.A.shape[0] + (0 if self.Z is None else self.Z.shape[1])
+
+    @property
+    def integrand(self) -> np.ndarray:
+        """``Phi`` with ``A x + B u_lin + Z_i = Phi [x; w]`` (the integral of Eq. 3-5/3-51)."""
+        n = self.A.shape[0]
+        own = np.zeros((n, self.n_inputs))
+        own[:, :n] = self.A
+        if self.Z is not None:
+            own[:, n:] = self.Z
+        return own + self.B @ self.k
 
     def __post_init__(self) -> None:
         A = np.atleast_2d(np.asarray(self.A, float))
         B = np.asarray(self.B, float).reshape(A.shape[0], -1)
-        k = np.asarray(self.k, float).reshape(B.shape[1], A.shape[0])
+        if self.Z is not None:
+            Z = np.asarray(self.Z, float).reshape(A.shape[0], -1)
+            object.__setattr__(self, "Z", Z)
+        nz = A.shape[0] + (0 if self.Z is None else self.Z.shape[1])
+        kk = np.asarray(self.k, float)
+        if kk.size == B.shape[1] * A.shape[0] and nz != A.shape[0]:
+            kk = np.hstack([kk.reshape(B.shape[1], A.shape[0]), np.zeros((B.shape[1], nz - A.shape[0]))])
+        try:
+            k = kk.reshape(B.shape[1], nz)
+        except ValueError as exc:
+            raise ConfigError(f"ISMC: gain k must be {B.shape[1]}x{nz}, got shape {kk.shape}") from exc
         G = np.linalg.pinv(B) if self.G is None else np.asarray(self.G, float).reshape(B.shape[1], -1)
         GB = G @ B
         if np.linalg.matrix_rank(GB) < GB.shape[0]:
@@ -149,23 +181,40 @@ class IsmcController(PythonUnit):
         Input names, one per state, in the order of ``params.A``.
     """
 
-    def __init__(self, name: str, params: IsmcParameters, states: tuple[str, ...]) -> None:
+    def __init__(
+        self,
+        name: str,
+        params: IsmcParameters,
+        states: tuple[str, ...],
+        extra: tuple[str, ...] = (),
+        extra_feedthrough: tuple[str, ...] = (),
+    ) -> None:
         n, m = params.B.shape
         if len(states) != n:
             raise ConfigError(f"{name}: {len(states)} state inputs given for a {n}-state model")
+        if len(states) + len(extra) != params.n_inputs:
+            raise ConfigError(
+                f"{name}: {len(extra)} extra inputs given, the known interconnections need "
+                f"{params.n_inputs - n}"
+            )
         self.params = params
-        self.inputs = tuple(states)
+        self.inputs = (*states, *extra)
         sfx = [""] if m == 1 else [str(i + 1) for i in range(m)]
         self.outputs = tuple(f"{base}{s}" for base in ("u", "sigma", "u_lin", "u_ism") for s in sfx)
-        self.feedthrough = dict.fromkeys(self.outputs, self.inputs)
+        # outputs depend on the states (own, and others' through overlapping gains);
+        # other controllers' commands only enter the integral, updated in do_step
+        self.feedthrough = dict.fromkeys(self.outputs, (*states, *extra_feedthrough))
         self._m = m
-        # integral of Eq. 3-5 kept in sigma space: G * int(A x + B k x) = int(M x), M = G A + G B k
-        self._M = params.G @ params.A + params.G @ params.B @ params.k
+        self._n = n
+        # integral of Eq. 3-5/3-51 kept in sigma space: G int(Phi z) = int(M z), M = G Phi
+        self._M = params.G @ params.integrand
+        self._Gz = np.zeros((m, params.n_inputs))
+        self._Gz[:, :n] = params.G
         # single-input fast path in plain floats (the per-step cost is Python overhead)
         self._scalar = m == 1
         if self._scalar:
             self._k1 = tuple(float(v) for v in params.k[0])
-            self._g1 = tuple(float(v) for v in params.G[0])
+            self._g1 = tuple(float(v) for v in self._Gz[0])
             self._m1 = tuple(float(v) for v in self._M[0])
         super().__init__(name)
 
@@ -186,13 +235,13 @@ class IsmcController(PythonUnit):
             sigma = 0.0 if self._gx0 is None else gx - self._gx0 - self._i1
             mu = p.mu0
             if p.mu_x:
-                mu += p.mu_x * math.sqrt(sum(v * v for v in x))
+                mu += p.mu_x * math.sqrt(sum(v * v for v in x[: self._n]))
             u_ism = -mu * sigma / (abs(sigma) + p.beta)
             return np.array((u_lin + u_ism, sigma, u_lin, u_ism))
         u_lin = p.k @ u
-        gx = p.G @ u
+        gx = self._Gz @ u
         sigma = np.zeros(self._m) if self._gx0 is None else gx - self._gx0 - self._integral
-        mu = p.mu0 + (p.mu_x * float(np.linalg.norm(u)) if p.mu_x else 0.0)
+        mu = p.mu0 + (p.mu_x * float(np.linalg.norm(u[: self._n])) if p.mu_x else 0.0)
         u_ism = -mu * sigma / (float(np.linalg.norm(sigma)) + p.beta)
         return np.concatenate([u_lin + u_ism, sigma, u_lin, u_ism])
 
@@ -205,5 +254,5 @@ class IsmcController(PythonUnit):
             self._i1 += h * sum(a * b for a, b in zip(self._m1, x, strict=True))
             return
         if self._gx0 is None:
-            self._gx0 = self.params.G @ u
+            self._gx0 = self._Gz @ u
         self._integral = self._integral + h * (self._M @ u)

@@ -231,6 +231,8 @@ def unsupported(
         elif kind is IsmcController:
             if not u._scalar:
                 return f"unit {u.name!r}: ISMC with {u._m} inputs (only m = 1 is native)"
+            if u.params.mu_x and len(u.inputs) != u._n:
+                return f"unit {u.name!r}: state-dependent mu with known interconnections"
         else:
             return f"unit {u.name!r} ({kind.__name__}) has no native implementation"
     for name, lst in manips.items():
