@@ -128,9 +128,9 @@ def linearize_fmu(
         inputs = tuple(v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real")
     inputs = tuple(inputs)
     outputs = tuple(outputs)
-    for n in (*states, *inputs, *outputs, *(parameters or {})):
-        if n not in by_name:
-            raise ConfigError(f"{path}: linearize: no variable {n!r}")
+    for name in (*states, *inputs, *outputs, *(parameters or {})):
+        if name not in by_name:
+            raise ConfigError(f"{path}: linearize: no variable {name!r}")
     op = dict(operating_point or {})
     x0 = np.array([op.get(s, by_name[s].start or 0.0) for s in states], dtype=float)
     u0 = np.array([op.get(i, by_name[i].start or 0.0) for i in inputs], dtype=float)
