@@ -57,6 +57,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     from decosim.experiment import run_system
 
     system = _system(args.system)
+    if args.engine:
+        import dataclasses
+
+        system = dataclasses.replace(system, engine=args.engine)
     if args.design:
         import dataclasses
 
@@ -167,6 +171,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument(
         "--design", metavar="ALG", help="design every ISMC controller's linear part with this algorithm"
+    )
+    r.add_argument(
+        "--engine",
+        choices=["auto", "native", "python"],
+        help="master loop: compiled C where possible (auto, the default), or always Python",
     )
     r.set_defaults(func=cmd_run)
     e = sub.add_parser("examples", help="list the built-in examples")
