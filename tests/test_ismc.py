@@ -176,3 +176,19 @@ def test_thesis_tuning_is_close_to_passive(floor_fmu) -> None:
         assert s == pytest.approx(p, rel=0.03)
         assert p < 0.8 * n
     assert np.max(np.abs(semi["floor1.u"])) <= 20.0 + 1e-9  # |u| <= mu = 20 N (Table 3-1)
+
+
+@pytest.mark.parametrize(("ismc", "scale", "held"), [("thesis", 1.0, False), ("bound", 0.1, True)])
+def test_metrics_report_whether_the_sliding_mode_held(ismc: str, scale: float, held: bool, tmp_path) -> None:
+    from decosim.experiment import run_system
+
+    table = building_system(3, stop=3.0, ismc=ismc, scale=scale)
+    table["cases"] = [c for c in table["cases"] if c["name"] in ("passive", "semi-active")]
+    res = run_system(parse_system(table), tmp_path, figures=False, progress=False)
+    m = res.metrics
+    assert m[m.case == "passive"]["sliding_held"].isna().all()  # controllers disabled
+    frac = m[m.case == "semi-active"]["sliding_held"].to_numpy()
+    if held:
+        assert np.all(frac > 0.99)
+    else:  # mu = 20 N cannot match El Centro's matched disturbance (section 3.4.1 tuning)
+        assert np.all(frac < 0.5)

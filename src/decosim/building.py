@@ -111,6 +111,8 @@ def building_system(
         so the stuck floor is unstable whatever the controllers do; the case is
         therefore not in the built-in examples.
     ismc : {"thesis", "bound"}
+        (With ``"bound"`` the switching gain grows by ``safety / (1 - K_max) = 10``
+        per floor from the top down; for tall buildings give ``mu`` by hand.)
         Switching gain of the ISM part. ``"thesis"``: ``mu = 20 N``,
         ``beta = 0.2`` — the thesis gives beta and a control force of
         -20 … 20 N (Table 3-1), so mu = 20 N; the switching term then cannot
@@ -118,7 +120,9 @@ def building_system(
         the passive damper, as in section 3.4.1. ``"bound"``: ``mu`` from
         Eq. 3-12 with the non-vanishing disturbance (record peak) and an
         interconnection bound that covers the largest force the damper above
-        can exert (its own ``mu``), for a 70 % fault margin, with
+        can exert (its own ``mu``: a smaller bound, the inertia of the floors
+        above, lets the 70 % fault case diverge once the damper above
+        saturates), for a 70 % fault margin, with
         ``beta = h mu`` (sampled-data boundary layer, see
         :mod:`decosim.controllers.ismc`). This holds the sliding mode as long
         as the MR-damper model stays valid: its effective gain

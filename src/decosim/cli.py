@@ -50,6 +50,11 @@ def _metrics_table(metrics) -> str:
             "\ndamper force [kN], min .. max",
             pivot(pd.Series(frc, index=metrics.index)),
         ]
+        if "sliding_held" in metrics and metrics["sliding_held"].notna().any():
+            parts += [
+                "\nISM in its boundary layer (|sigma| <= beta) [% of steps]",
+                pivot((metrics["sliding_held"] * 100).round(1)),
+            ]
     return "\n".join(parts)
 
 

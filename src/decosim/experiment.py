@@ -135,7 +135,8 @@ def run_system(
     figs: tuple[Path, ...] = ()
     floors = list(system.meta.get("floors", []))
     if floors and all(f"{fl}.drift" in frame for fl in floors):
-        metrics = building_metrics(frame, floors)
+        sliding = {d["plant"]: (name, d["beta"]) for name, d in asm.designs.items() if "beta" in d}
+        metrics = building_metrics(frame, floors, sliding)
         metrics.to_csv(out / "metrics.csv", index=False)
         if figures:
             from decosim.plots import building_figures

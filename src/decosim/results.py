@@ -8,7 +8,7 @@ computes the Table 3-1 quantities per case and floor.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,7 +84,9 @@ def to_frame(results: Sequence[RunResult]) -> pd.DataFrame:
 
 
 def building_metrics(
-    df: pd.DataFrame, floors: Sequence[str], controllers: Sequence[str] = ()
+    df: pd.DataFrame,
+    floors: Sequence[str],
+    sliding: Mapping[str, tuple[str, float]] | None = None,
 ) -> pd.DataFrame:
     """Per case and floor: the quantities of Table 3-1 and Figs. 3-10 … 3-16.
 
@@ -95,6 +97,10 @@ def building_metrics(
         ``<floor>.f`` and, where recorded, ``<floor>.u`` columns.
     floors : sequence of str
         Floor instance names, bottom to top.
+    sliding : dict, optional
+        ``floor -> (controller, beta)``: adds ``sliding_held``, the fraction of
+        communication points at which that controller's ``|sigma| <= beta``
+        (the ISM boundary layer); NaN where the controller did not act.
 
     Returns
     -------
@@ -112,5 +118,10 @@ def building_metrics(
             row["f_min"], row["f_max"] = float(np.nanmin(f)), float(np.nanmax(f))
             u = sub[f"{fl}.u"] if f"{fl}.u" in sub else pd.Series([0.0])
             row["u_min"], row["u_max"] = float(np.nanmin(u)), float(np.nanmax(u))
+            if sliding and fl in sliding and f"{sliding[fl][0]}.sigma" in sub:
+                ctrl, beta = sliding[fl]
+                sig = np.abs(sub[f"{ctrl}.sigma"].to_numpy())
+                acted = bool(np.any(sub[f"{ctrl}.u_ism"].to_numpy() != 0)) if f"{ctrl}.u_ism" in sub else True
+                row["sliding_held"] = float(np.mean(sig <= beta)) if acted else float("nan")
             rows.append(row)
     return pd.DataFrame(rows)
