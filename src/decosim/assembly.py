@@ -337,6 +337,7 @@ def _build_ismc(
     beta = _float(beta, f"{w}.beta")
     p = IsmcParameters(A=nm.A, B=B, k=k, mu0=mu0, mu_x=mu_x, beta=beta, Z=nm.Z)
     p.check(system.step, w)
+    assert p.G is not None  # set by IsmcParameters.__post_init__
     record.update({"mu0": mu0, "mu_x": mu_x, "beta": beta, "G": p.G.tolist()})
     record["k"] = p.k.tolist()
     return IsmcController(spec.name, p, nm.states, nm.extra, nm.extra_feedthrough), record

@@ -158,9 +158,9 @@ def build_graph(
     for u in active:
         for y in u.outputs:
             for x in u.feedthrough.get(y, ()):
-                c = into.get((u.name, x))
-                if c is not None and c.src_parts[0] not in off:
-                    deps[u.name, y].add(c.src_parts)
+                via = into.get((u.name, x))
+                if via is not None and via.src_parts[0] not in off:
+                    deps[u.name, y].add(via.src_parts)
     order_of = {u.name: i for i, u in enumerate(active)}
     done: set[tuple[str, str]] = set()
     visits: list[str] = []

@@ -102,7 +102,7 @@ class Master:
         self.graph = build_graph(self.units, self.connections)
         # start values as configured; a case's parameters apply on top, per run
         self._base_parameters = {
-            u.name: dict(u.parameters) for u in self.units if hasattr(u, "set_parameters")
+            u.name: dict(getattr(u, "parameters", {})) for u in self.units if hasattr(u, "set_parameters")
         }
 
     def _record_index(self, graph: Graph) -> tuple[list[str], np.ndarray]:

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import csv
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import ClassVar
+from types import MappingProxyType
 
 import numpy as np
 
@@ -241,9 +242,9 @@ class RecordUnit(PythonUnit):
     is an index increment.
     """
 
-    inputs = ()
-    outputs = ("value",)
-    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"value": ()}
+    inputs: tuple[str, ...] = ()
+    outputs: tuple[str, ...] = ("value",)
+    feedthrough: Mapping[str, tuple[str, ...]] = MappingProxyType({"value": ()})
     continuous_outputs = True  # a record is a continuous signal: masters may interpolate it
 
     def __init__(self, name: str, record: Record, step: float) -> None:

@@ -30,6 +30,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from decosim.errors import ConfigError
 from decosim.units import PythonUnit
@@ -124,8 +125,8 @@ class IsmcParameters:
 
 
 def mu_from_bounds(
-    B: np.ndarray,
-    E: np.ndarray | None = None,
+    B: ArrayLike,
+    E: ArrayLike | None = None,
     *,
     d_bar: float = 0.0,
     matched_bar: float = 0.0,

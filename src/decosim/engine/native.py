@@ -336,6 +336,7 @@ def run(
             cu.der = _arr(np.zeros(cu.in_n), np.float64, keep)
             if type(u) is FmuUnit:
                 fmu = u._fmu
+                assert fmu is not None  # initialised by run() before the plan is built
                 cu.kind = _KIND_FMU
                 cu.comp = fmu.component
                 cu.set_real = _fn(fmu.dll, "fmi2SetReal")
