@@ -73,16 +73,6 @@ def sliding_gamma(sub: SubsystemModel) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return np.hstack([T, M]), T, M
 
 
-def _check_subsystems(subsystems: Sequence[SubsystemModel]) -> list[SubsystemModel]:
-    subs = list(subsystems)
-    if not subs:
-        raise ConfigError("at least one subsystem is needed")
-    for s in subs:
-        if not isinstance(s, SubsystemModel):
-            raise ConfigError(f"expected SubsystemModel objects, got {type(s).__name__}")
-    return subs
-
-
 def _per_sub(
     value: Any, subs: Sequence[SubsystemModel], name: str, default: Callable[[SubsystemModel], Any]
 ) -> list[np.ndarray]:

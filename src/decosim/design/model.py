@@ -14,7 +14,7 @@ import numpy as np
 from decosim.design._lmi import as_matrix
 from decosim.errors import ConfigError
 
-__all__ = ["InterconnectedModel", "SubsystemModel"]
+__all__ = ["InterconnectedModel", "SubsystemModel", "check_subsystems"]
 
 
 @dataclass(frozen=True)
@@ -148,3 +148,20 @@ class InterconnectedModel:
         for (i, j), M in self.Bc.items():
             B[ro[i] : ro[i + 1], co[j] : co[j + 1]] = M
         return B
+
+
+def check_subsystems(subsystems: Sequence[SubsystemModel]) -> list[SubsystemModel]:
+    """The subsystems as a list, checked: at least one, each a :class:`SubsystemModel`.
+
+    Raises
+    ------
+    ConfigError
+        For an empty sequence or an element of another type.
+    """
+    subs = list(subsystems)
+    if not subs:
+        raise ConfigError("at least one subsystem is needed")
+    for s in subs:
+        if not isinstance(s, SubsystemModel):
+            raise ConfigError(f"expected SubsystemModel objects, got {type(s).__name__}")
+    return subs

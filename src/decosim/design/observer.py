@@ -39,6 +39,7 @@ import numpy as np
 
 from decosim.design._lmi import DEFAULT_MARGIN, DesignResult, as_matrix, lmi_gt, lmi_lt, solve
 from decosim.design.model import SubsystemModel
+from decosim.design.model import check_subsystems as _check_subsystems
 from decosim.errors import ConfigError
 
 __all__ = [
@@ -133,16 +134,6 @@ def _lambdas(lam: Any, n_subs: int) -> list[float]:
             "or one per subsystem)"
         )
     return [_check_lambda(v, f"lam[{i}]") for i, v in enumerate(vals)]
-
-
-def _check_subsystems(subsystems: Sequence[SubsystemModel]) -> list[SubsystemModel]:
-    subs = list(subsystems)
-    if not subs:
-        raise ConfigError("at least one subsystem is needed")
-    for s in subs:
-        if not isinstance(s, SubsystemModel):
-            raise ConfigError(f"expected SubsystemModel objects, got {type(s).__name__}")
-    return subs
 
 
 def _data(subs: Sequence[SubsystemModel], Gamma: Any) -> list[dict[str, np.ndarray]]:

@@ -25,7 +25,6 @@ from decosim.design._lmi import (
 )
 from decosim.design._sf_common import (
     _READINGS_ONE_SHOT,
-    _check_subsystems,
     _gammas,
     _is_per_sub_sequence,
     _lmi_3_38,
@@ -36,6 +35,7 @@ from decosim.design._sf_common import (
     _Ys,
 )
 from decosim.design.model import SubsystemModel
+from decosim.design.model import check_subsystems as _check_subsystems
 from decosim.errors import ConfigError
 
 __all__ = ["alg_3_3", "alg_3_4"]
@@ -544,11 +544,6 @@ def alg_3_4(
         solver_options=solver_options,
         formulation=formulation,
     )
-
-
-# ---------------------------------------------------------------------------
-# One-shot designs, interconnections known: Algorithms 3-5 and 3-6
-# ---------------------------------------------------------------------------
 
 
 for _f in (alg_3_3, alg_3_4):

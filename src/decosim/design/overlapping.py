@@ -20,7 +20,6 @@ from decosim.design._lmi import (
 )
 from decosim.design._sf_common import (
     _READINGS_ONE_SHOT,
-    _check_subsystems,
     _lmi_3_38,
     _lmi_3_39,
     _lmi_3_40,
@@ -30,6 +29,7 @@ from decosim.design._sf_common import (
     sliding_gamma,
 )
 from decosim.design.model import InterconnectedModel
+from decosim.design.model import check_subsystems as _check_subsystems
 from decosim.design.one_shot import (
     _aggregate_YtY,
     _block_diag,

@@ -44,7 +44,6 @@ from decosim.design._lmi import (
 )
 from decosim.design._sf_common import (
     _READINGS_PER_SUB,
-    _check_subsystems,
     _gammas,
     _opt_value,
     _subsystem_problem,
@@ -53,6 +52,7 @@ from decosim.design._sf_common import (
     sliding_gamma,
 )
 from decosim.design.model import SubsystemModel
+from decosim.design.model import check_subsystems as _check_subsystems
 from decosim.design.one_shot import alg_3_3, alg_3_4
 from decosim.design.overlapping import alg_3_5, alg_3_6
 
@@ -260,11 +260,6 @@ def alg_3_2(
         margin=margin,
         solver_options=solver_options,
     )
-
-
-# ---------------------------------------------------------------------------
-# One-shot designs, interconnections unknown: Algorithms 3-3 and 3-4
-# ---------------------------------------------------------------------------
 
 
 ALGORITHMS: dict[str, Callable[..., list[DesignResult]]] = {
