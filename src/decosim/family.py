@@ -1,0 +1,72 @@
+"""Plant families: what a kind of system adds on top of a generic run.
+
+A family (building, generator, pendula, benchmark) is one package that knows
+its plant: it generates systems, computes its metrics, draws its figures and
+prints its tables. The generic modules (:mod:`decosim.experiment`, the CLI)
+only ask :func:`family_of` for the family named by a system's
+``meta.family`` and call the :class:`Family` methods; they know no floors or
+drifts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import pandas as pd
+
+__all__ = ["Family", "RunData", "family_of", "register_family"]
+
+
+class RunData(Protocol):
+    """Read access to one run's results, in memory or in an output folder."""
+
+    meta: Mapping[str, Any]  # the system's ``meta`` table (family, floors, ...)
+    designs: Mapping[str, Any]  # what gains.json holds
+    case_names: tuple[str, ...]  # in run order; only cases that have rows
+
+    def read_case(self, case: str, columns: Sequence[str] | None = None) -> pd.DataFrame:
+        """``time`` plus the requested recorded columns (all when None) of one case."""
+
+
+class Family(Protocol):
+    """What a plant family provides. Every method may return nothing (None / empty)."""
+
+    name: str
+
+    def metrics(self, run: RunData) -> pd.DataFrame | None:
+        """Per case and subsystem metrics, with units in the column names."""
+
+    def figures(self, run: RunData, metrics: pd.DataFrame | None, out: Path,
+                progress: Callable[[str], None] | None = None) -> list[Path]:
+        """Write the family's figures into ``out``; ``progress(name)`` before each."""
+
+    def table(self, metrics: pd.DataFrame) -> str:
+        """The printed summary (e.g. Table 3-1's layout)."""
+
+
+_FAMILIES: dict[str, Callable[[], Family]] = {}
+
+
+def register_family(name: str, factory: Callable[[], Family]) -> None:
+    """Register ``factory`` (called lazily) for systems whose ``meta.family`` is ``name``."""
+    _FAMILIES[name] = factory
+
+
+def family_of(meta: Mapping[str, Any]) -> Family | None:
+    """The family a system's ``meta`` names, or None for a generic system."""
+    name = meta.get("family")
+    if name is None and "floors" in meta:  # systems written before meta.family existed
+        name = "building"
+    if name is None:
+        return None
+    if name not in _FAMILIES:
+        import importlib
+
+        try:  # families live in decosim.families.<name> and register themselves on import
+            importlib.import_module(f"decosim.families.{name}")
+        except ModuleNotFoundError:
+            return None
+    factory = _FAMILIES.get(str(name))
+    return factory() if factory is not None else None
