@@ -1,22 +1,22 @@
 within ;
 model Floor "One storey of a shear building with an MR damper (thesis Eqs. 3-70 to 3-79)"
   // Storey (relative to the ground)
-  parameter Real m = 6000 "Floor mass [kg]";
-  parameter Real k = 1.6e6 "Stiffness of the storey below [N/m]";
-  parameter Real c = 7200 "Damping of the storey below [N s/m]";
-  parameter Real k_above = 0 "Stiffness of the storey above [N/m]";
-  parameter Real c_above = 0 "Damping of the storey above [N s/m]";
+  parameter Real m(min = 1e-6) = 6000 "Floor mass [kg]";
+  parameter Real k(min = 0) = 1.6e6 "Stiffness of the storey below [N/m]";
+  parameter Real c(min = 0) = 7200 "Damping of the storey below [N s/m]";
+  parameter Real k_above(min = 0) = 0 "Stiffness of the storey above [N/m]";
+  parameter Real c_above(min = 0) = 0 "Damping of the storey above [N s/m]";
   // MR damper, Eqs. 3-78 and 3-79
-  parameter Real k0 = 1.8e5 "Damper stiffness [N/m]";
-  parameter Real c0 = 7000 "Damper viscous coefficient [N s/m]";
+  parameter Real k0(min = 0) = 1.8e5 "Damper stiffness [N/m]";
+  parameter Real c0(min = 0) = 7000 "Damper viscous coefficient [N s/m]";
   parameter Real alpha0 = -30.86 "Damper hysteretic force scale [N]";
   parameter Real h0 = 1 "Damper force per unit command [N/V]";
   parameter Real c1 = 53 "Command-dependent viscous coefficient [N s/(m V)]";
   parameter Real k1 = -340 "Command-dependent stiffness [N/(m V)]";
-  parameter Real beta = 0.08 "Hysteresis velocity scale [s/m]";
+  parameter Real beta(min = 0) = 0.08 "Hysteresis velocity scale [s/m]";
   parameter Real rho0 = 0.43 "Hysteresis offset";
   parameter Real rho1 = 0.54 "Command-dependent hysteresis offset [1/V]";
-  parameter Integer damper_mode = 2 "0 none, 1 passive (u = 0), 2 semi-active";
+  parameter Integer damper_mode(min = 0, max = 2) = 2 "0 none, 1 passive (u = 0), 2 semi-active";
   // Interconnection and excitation
   input Real x_below(start = 0) "Displacement of the floor below [m]";
   input Real v_below(start = 0) "Velocity of the floor below [m/s]";

@@ -155,7 +155,8 @@ def test_controller_state_after_native_run_is_the_python_one(closed_loop) -> Non
 
 def test_failing_fmu_gives_the_same_partial_rows(floor_fmu, native_calls) -> None:
     table = building_system(1, stop=1.0, step=1e-3, controllers=False, cases="nominal")
-    table["components"][1]["parameters"]["k"] = -1e12
+    # within k >= 0 but far too stiff for RK4 at max_step = 1 ms (omega h = 13): it diverges
+    table["components"][1]["parameters"]["k"] = 1e12
     system = parse_system(table)
     asm = assemble(system)
     errors = {}

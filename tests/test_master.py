@@ -222,10 +222,11 @@ def test_unit_failure_gives_simulation_error_with_partial_rows() -> None:
 
 
 def test_run_system_keeps_partial_results_of_a_failing_fmu(tmp_path, floor_fmu) -> None:
-    # k = -1e12: the storey is violently unstable (growth rate sqrt(1e12/6000) ~ 1.3e4 1/s),
-    # the FMU reports a non-finite state after a few hundred milliseconds at most.
+    # k = 1e12 (within k >= 0): omega = sqrt(1e12/6000) ~ 1.3e4 1/s, so omega h = 13 for the
+    # FMU's 1 ms RK4 sub-steps, far outside RK4's stability region (|omega h| < 2.8): the FMU
+    # reports a non-finite state after a few hundred milliseconds at most.
     table = building_system(1, stop=1.0, step=1e-3, controllers=False, cases="nominal")
-    table["components"][1]["parameters"]["k"] = -1e12
+    table["components"][1]["parameters"]["k"] = 1e12
     system = parse_system(table)
     out = tmp_path / "run"
     with pytest.raises(SimulationError) as info:

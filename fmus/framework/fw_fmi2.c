@@ -2,9 +2,11 @@
  * decosim FMI 2.0 Co-Simulation framework (shared by every plant).
  *
  * Lifecycle: instantiated -> initialization mode -> step mode -> terminated.
- * A call in the wrong state, an unknown value reference, a wrong type or an
- * attempt to set an output returns fmi2Error and logs a message through the
- * master's logger; the FMU never aborts the process.
+ * A call in the wrong state, an unknown value reference, a wrong type, an
+ * attempt to set an output, to set a parameter or a state start value after
+ * initialization (FMI 2.0: variability "fixed") or to set a value outside the
+ * variable's declared min/max returns fmi2Error and logs a message naming the
+ * variable through the master's logger; the FMU never aborts the process.
  *
  * fmi2DoStep integrates the model with fixed RK4 sub-steps no larger than the
  * parameter max_step, inputs held constant over the communication step; the
@@ -379,6 +381,11 @@ static int fw_check_settable(fw_instance_t *s, const char *fn, fmi2ValueReferenc
     }
     if (v->kind == FW_MAX_STEP && !(value > 0.0)) {
         FW_ERROR(s, "%s: max_step must be > 0, got %g", fn, value);
+        return 0;
+    }
+    if (value < v->min || value > v->max) { /* FMI 2.0 section 2.2.7: min/max of the variable */
+        FW_ERROR(s, "%s: value %.17g of '%s' (vr %u) is outside its declared range [%g, %g]", fn,
+                 value, v->name, (unsigned)vr, v->min, v->max);
         return 0;
     }
     return 1;

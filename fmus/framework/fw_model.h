@@ -12,6 +12,8 @@
 #ifndef FW_MODEL_H
 #define FW_MODEL_H
 
+#include <math.h> /* INFINITY: the bound of a side with no declared min or max */
+
 #include "fw_model_config.h"
 
 /* Arrays of length n that may be empty. */
@@ -35,6 +37,8 @@ typedef struct {
     fw_kind_t kind;
     int index;
     double start;
+    double min; /* declared bounds (inclusive), -INFINITY / INFINITY if not declared; */
+    double max; /* fmi2SetReal/fmi2SetInteger refuse a value outside them */
 } fw_var_t;
 
 /* entry i describes value reference i */

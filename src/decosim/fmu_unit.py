@@ -6,22 +6,41 @@ module turns those into :class:`~decosim.errors.FmuError` naming the instance,
 the call and the time. Value references and value buffers are ctypes arrays
 built once at :meth:`FmuUnit.bind`, so a step costs one ``fmi2SetReal``, one
 ``fmi2DoStep`` and one ``fmi2GetReal``.
+
+Start values are checked against the FMU's own model description
+(:func:`decosim.fmu_params.check_parameters`: name, causality, type, declared
+min/max) before anything is set; if the FMU still refuses one, the error names
+the instance, the variable and the value and carries the FMU's own log message
+(each instance logs through its own callback, kept in a short buffer).
 """
 
 from __future__ import annotations
 
 import atexit
+import logging
 import shutil
+from collections import deque
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import fmpy
 import numpy as np
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2Integer, fmi2Real, fmi2ValueReference
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Integer,
+    fmi2Real,
+    fmi2ValueReference,
+)
 
 from decosim.errors import ConfigError, FmuError
+from decosim.fmu_params import check_parameters
 from decosim.units import Unit
 
 __all__ = ["FmuUnit"]
@@ -34,6 +53,42 @@ def _extract_once(path: Path) -> str:
     if key not in _EXTRACTED:
         _EXTRACTED[key] = extract(str(path))
     return _EXTRACTED[key]
+
+
+_logger = logging.getLogger("decosim.fmu")
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+class _FmuLog:
+    """The FMI logger callback of one instance: keeps the last messages for error reports."""
+
+    def __init__(self, size: int = 20) -> None:
+        self.messages: deque[str] = deque(maxlen=size)
+        self.mark = 0  # number of messages logged so far (monotonic)
+        self.callbacks = fmi2CallbackFunctions()
+        # keep the ctypes function objects alive as long as the instance
+        self._logger = fmi2CallbackLoggerTYPE(self._log)
+        self._calloc = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+        self._free = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        self.callbacks.logger = self._logger
+        self.callbacks.allocateMemory = self._calloc
+        self.callbacks.freeMemory = self._free
+        # Not fmpy.logging.addLoggerProxy: it keeps ONE global pointer to the last
+        # logger it wrapped, so a per-instance logger freed later would crash every
+        # FMU using fmpy's default callbacks. Without it a printf-style message
+        # arrives unformatted (decosim's own FMUs log preformatted text).
+
+    def _log(self, env, instance, status, category, message) -> None:
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        text = (message or b"").decode("utf-8", "replace")
+        self.messages.append(f"[{label}] {text}")
+        self.mark += 1
+        _logger.debug("%s [%s] %s", (instance or b"").decode("utf-8", "replace"), label, text)
+
+    def since(self, mark: int) -> list[str]:
+        """Messages logged after ``mark`` (as many as the buffer still holds)."""
+        n = min(self.mark - mark, len(self.messages))
+        return list(self.messages)[len(self.messages) - n :] if n > 0 else []
 
 
 @atexit.register
@@ -88,6 +143,7 @@ class FmuUnit(Unit):
         self.feedthrough = deps
         self.interpolates_inputs = bool(md.coSimulation.canInterpolateInputs)
         self.parameters: dict[str, Any] = {}
+        self._log: _FmuLog | None = None
         self.set_parameters(parameters or {})
         self._fmu: FMU2Slave | None = None
         self._initialized = False
@@ -97,34 +153,25 @@ class FmuUnit(Unit):
         self.bind(self.inputs)
 
     # -- configuration -------------------------------------------------------------
-    def set_parameters(self, values: Mapping[str, Any]) -> None:
-        """Check and store start values; they are applied at the next :meth:`initialize`."""
-        for key, value in values.items():
-            var = self._vars.get(key)
-            if var is None:
-                raise ConfigError(
-                    f"{self.where}: parameter {key!r} is not a variable of {self.path.name} "
-                    f"(parameters: {', '.join(self.parameter_names())})"
-                )
-            settable = var.causality in ("parameter", "input") or var.initial in ("exact", "approx")
-            if var.variability == "constant" or not settable:
-                raise ConfigError(
-                    f"{self.where}: variable {key!r} of {self.path.name} cannot be given a start "
-                    f"value (causality {var.causality}, variability {var.variability})"
-                )
-            if var.type == "Real":
-                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-            elif var.type == "Integer":
-                ok = isinstance(value, int) and not isinstance(value, bool)
-            elif var.type == "Boolean":
-                ok = isinstance(value, bool)
-            else:
-                ok = isinstance(value, str)
-            if not ok:
-                raise ConfigError(
-                    f"{self.where}: parameter {key!r} of {self.path.name} expects a {var.type}, got {value!r}"
-                )
-            self.parameters[key] = value
+    def set_parameters(self, values: Mapping[str, Any], where: str | None = None) -> None:
+        """Check and store start values; they are applied at the next :meth:`initialize`.
+
+        Parameters
+        ----------
+        values : mapping of str to object
+            Values by variable name.
+        where : str, optional
+            Where they were given (a case, say); defaults to where the FMU was named.
+
+        Raises
+        ------
+        ConfigError
+            Listing every unknown name, variable that cannot be set, wrong type or
+            value outside the declared min/max (:func:`~decosim.fmu_params.check_parameters`);
+            nothing is stored then.
+        """
+        check_parameters(self.model_description, values, where or self.where)
+        self.parameters.update(values)
 
     def parameter_names(self) -> list[str]:
         """Names of the FMU's parameters."""
@@ -146,15 +193,21 @@ class FmuUnit(Unit):
         self._der_order = (fmi2Integer * n)(*([1] * n))
 
     # -- lifecycle -----------------------------------------------------------------
+    def _fmu_says(self, mark: int) -> str:
+        said = self._log.since(mark) if self._log is not None else []
+        return ("; the FMU says: " + " | ".join(said)) if said else ""
+
     def _call(self, what: str, func, *args) -> Any:
+        mark = self._log.mark if self._log is not None else 0
         try:
             return func(*args)
         except FMICallException as exc:
-            raise FmuError(f"{self.where}: {exc}") from exc
+            raise FmuError(f"{self.where}: {exc}{self._fmu_says(mark)}") from exc
 
     def _instantiate(self) -> None:
         md = self.model_description
         unzipdir = _extract_once(self.path)
+        self._log = _FmuLog()
         try:
             fmu = FMU2Slave(
                 guid=md.guid,
@@ -162,7 +215,7 @@ class FmuUnit(Unit):
                 modelIdentifier=md.coSimulation.modelIdentifier,
                 instanceName=self.name,
             )
-            fmu.instantiate()
+            fmu.instantiate(callbacks=self._log.callbacks)
         except Exception as exc:  # fmpy raises plain Exception / OSError here
             raise FmuError(f"{self.where}: cannot load or instantiate {self.path}: {exc}") from exc
         self._fmu = fmu
@@ -184,7 +237,16 @@ class FmuUnit(Unit):
                 "Boolean": fmu.setBoolean,
                 "String": fmu.setString,
             }[var.type]
-            self._call(f"set {key}", setter, [var.valueReference], [value])
+            mark = self._log.mark if self._log is not None else 0
+            try:
+                setter([var.valueReference], [value])
+            except FMICallException as exc:
+                raise FmuError(
+                    f"{self.where}: instance {self.name!r} of {self.path.name} refused "
+                    f"{var.type} {key!r} = {value!r} ({exc.function} returned "
+                    f"{_STATUS[exc.status] if 0 <= exc.status < len(_STATUS) else exc.status})"
+                    f"{self._fmu_says(mark)}"
+                ) from exc
         self._call("enterInitializationMode", fmu.enterInitializationMode)
         self._call("exitInitializationMode", fmu.exitInitializationMode)
         self._initialized = True

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import math
 import os
 import shlex
 import subprocess
@@ -29,7 +30,7 @@ from decosim.errors import FmuBuildError
 __all__ = ["available_models", "build_all", "build_fmu", "cache_dir", "fmi_headers", "fmu_path"]
 
 #: Bump when the generated code changes in a way the hashed sources do not show.
-_GENERATOR_VERSION = "1"
+_GENERATOR_VERSION = "2"
 
 #: Framework parameter: the largest RK4 sub-step inside one doStep.
 _MAX_STEP_DEFAULT = 1e-3
@@ -47,6 +48,15 @@ class _Var:
     type: str = "Real"  # Real or Integer
     start: float | None = 0.0
     description: str = ""
+    bounds: tuple[float | None, float | None] = (None, None)  # declared (min, max), inclusive
+
+    @property
+    def min(self) -> float | None:
+        return self.bounds[0]
+
+    @property
+    def max(self) -> float | None:
+        return self.bounds[1]
     index: int = 0  # position inside its segment (x, y, dx, u, p)
     vr: int = -1
     derivative_of: int | None = None  # vr of the state this is the derivative of
@@ -133,6 +143,48 @@ def _num(value, what: str, mo_file: Path) -> float:
             f"{mo_file}: {what} is not a number ({value}); derived parameters and "
             "parameter-dependent start values are not supported"
         ) from exc
+
+
+def _bounds(v, name: str, typ: str, mo_file: Path) -> tuple[float | None, float | None]:
+    """The declared ``min``/``max`` of a pymoca CasADi variable (``None`` where undeclared).
+
+    pymoca's CasADi backend gives every variable ``min``/``max`` (``-inf``/``inf``
+    when the Modelica source declares none); only numbers are supported.
+    """
+    out: list[float | None] = []
+    for attr in ("min", "max"):
+        raw = getattr(v, attr, None)
+        if raw is None:
+            out.append(None)
+            continue
+        value = _num(raw, f"{attr} of {name}", mo_file)
+        if math.isnan(value):
+            raise FmuBuildError(f"{mo_file}: {attr} of {name} is not a number")
+        if math.isinf(value):
+            if (attr == "min") != (value < 0):
+                raise FmuBuildError(f"{mo_file}: {attr} of {name} is {value}")
+            out.append(None)
+            continue
+        if typ == "Integer" and value != int(value):
+            raise FmuBuildError(f"{mo_file}: {attr} = {value} of Integer {name} is not a whole number")
+        out.append(value)
+    lo, hi = out
+    if lo is not None and hi is not None and lo > hi:
+        raise FmuBuildError(f"{mo_file}: {name} has min = {lo:g} > max = {hi:g}")
+    return lo, hi
+
+
+def _check_start(var: _Var, mo_file: Path) -> None:
+    """A start value must lie in the declared range (the FMU would refuse to initialise)."""
+    if var.start is None or var.start != var.start:
+        return
+    if (var.min is not None and var.start < var.min) or (var.max is not None and var.start > var.max):
+        lo = "-inf" if var.min is None else f"{var.min:g}"
+        hi = "inf" if var.max is None else f"{var.max:g}"
+        raise FmuBuildError(
+            f"{mo_file}: the start value {var.start:g} of {var.name} is outside its declared "
+            f"range [{lo}, {hi}]"
+        )
 
 
 def _solve_linear(residual, unknowns, mo_file: Path):
@@ -265,10 +317,13 @@ def _analyse(mo_file: Path, model: str) -> _Plant:
                 start=_num(v.start, f"start of {nm}", mo_file),
                 description=desc(nm),
                 index=i,
+                bounds=_bounds(v, nm, "Real", mo_file),
             )
         )
+    alg_vars = dict(zip(algs, cas.alg_states, strict=True))
     for i, nm in enumerate(out_algs):
-        variables.append(_Var(nm, "output", start=None, description=desc(nm), index=i))
+        bounds = _bounds(alg_vars[nm], nm, "Real", mo_file)
+        variables.append(_Var(nm, "output", start=None, description=desc(nm), index=i, bounds=bounds))
     n_before_der = len(variables)
     for i, nm in enumerate(states):
         variables.append(
@@ -289,6 +344,7 @@ def _analyse(mo_file: Path, model: str) -> _Plant:
                 start=_num(v.start, f"start of {nm}", mo_file),
                 description=desc(nm),
                 index=i,
+                bounds=_bounds(v, nm, "Real", mo_file),
             )
         )
     for i, (nm, v) in enumerate(zip(params, cas.parameters, strict=True)):
@@ -303,6 +359,7 @@ def _analyse(mo_file: Path, model: str) -> _Plant:
                 start=_num(v.value, f"value of parameter {nm}", mo_file),
                 description=desc(nm),
                 index=i,
+                bounds=_bounds(v, nm, typ, mo_file),
             )
         )
     names = {v.name for v in variables}
@@ -319,6 +376,7 @@ def _analyse(mo_file: Path, model: str) -> _Plant:
     )
     for vr, var in enumerate(variables):
         var.vr = vr
+        _check_start(var, mo_file)
     for var in variables[n_before_der : n_before_der + len(states)]:
         var.derivative_of = variables[var.derivative_of].vr
 
@@ -406,12 +464,17 @@ def _model_vars_c(plant: _Plant) -> str:
     for v in plant.variables:
         typ = "FW_INTEGER" if v.type == "Integer" else "FW_REAL"
         start = _c_double(v.start if v.start is not None else 0.0)
-        rows.append(f'    {{"{v.name}", {typ}, {kind[v.kind]}, {v.index}, {start}}}, /* vr {v.vr} */')
+        lo = "-INFINITY" if v.min is None else _c_double(v.min)
+        hi = "INFINITY" if v.max is None else _c_double(v.max)
+        rows.append(
+            f'    {{"{v.name}", {typ}, {kind[v.kind]}, {v.index}, {start}, {lo}, {hi}}}, /* vr {v.vr} */'
+        )
     body = "\n".join(rows)
     return f"""/* Generated by decosim.fmus.build from {plant.name}.mo: do not edit. */
 #include "fw_model.h"
 
-/* The value-reference table: entry i is value reference i. */
+/* The value-reference table: entry i is value reference i;
+ * name, type, kind, index, start, min, max (declared bounds, inclusive). */
 const fw_var_t fw_vars[MODEL_NVARS] = {{
 {body}
 }};
@@ -468,6 +531,11 @@ def _model_description_xml(plant: _Plant, guid: str, sources: list[str]) -> str:
         tattrs = ""
         if v.derivative_of is not None:
             tattrs += f' derivative="{v.derivative_of + 1}"'
+        for attr in ("min", "max"):
+            bound = getattr(v, attr)
+            if bound is not None:
+                text = int(bound) if v.type == "Integer" else repr(float(bound))
+                tattrs += f' {attr}="{text}"'
         if v.start is not None:
             start = int(v.start) if v.type == "Integer" else repr(float(v.start))
             tattrs += f' start="{start}"'
