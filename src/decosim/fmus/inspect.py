@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import zipfile
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from xml.etree import ElementTree
 
 from decosim.errors import FmuError
@@ -83,27 +87,99 @@ def read_fmu(path: str | Path, where: str = ""):
         raise fail(f"invalid modelDescription.xml: {exc}", exc) from exc
 
 
-def validate(path: str | Path) -> list[str]:
-    """List the problems of an FMU; an empty list means it is fine.
+def _archive_problems(path: Path) -> list[str]:
+    """CRC errors and entries that would land outside the extraction folder."""
+    problems = []
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            name = info.filename
+            parts = PurePosixPath(name.replace("\\", "/")).parts
+            if name.startswith(("/", "\\")) or (len(name) > 1 and name[1] == ":") or ".." in parts:
+                problems.append(f"archive entry {name!r} escapes the extraction folder")
+            elif "\\" in name:
+                problems.append(f"archive entry {name!r} uses backslashes (FMI requires forward slashes)")
+        try:
+            bad = zf.testzip()
+        except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError) as exc:
+            problems.append(f"archive cannot be read ({exc})")
+        else:
+            if bad is not None:
+                problems.append(f"archive entry {bad!r} is corrupt (CRC check failed)")
+    return problems
+
+
+def _trial_problems(path: Path, timeout: float) -> list[str]:
+    """Run :mod:`decosim.fmus._trial` on the FMU in a child process; its problems."""
+    cmd = [sys.executable, "-m", "decosim.fmus._trial", str(path.resolve())]
+    env = dict(os.environ)
+    src = str(Path(__file__).resolve().parents[2])  # the decosim being run, also from a checkout
+    env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, check=False)
+    except subprocess.TimeoutExpired:
+        return [f"trial run (instantiate, initialise, one step) did not finish within {timeout:g} s"]
+    problems, stage = [], "start"
+    for line in proc.stdout.splitlines():
+        try:
+            item = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # the FMU's own printing
+        if not isinstance(item, dict):
+            continue
+        stage = item.get("stage", stage)
+        if "problem" in item:
+            problems.append(str(item["problem"]))
+    if stage != "done":
+        how = f"signal {-proc.returncode}" if proc.returncode < 0 else f"exit status {proc.returncode}"
+        problems.append(f"the binary crashed the trial process ({how}) during stage {stage!r}")
+    return problems
+
+
+def validate(path: str | Path, *, trial: bool = True, timeout: float = 60.0) -> list[str]:
+    """List every problem of an FMU that would make it fail later; empty means it is fine.
+
+    The checks, all reported together:
+
+    1. the archive: a zip file whose entries pass the CRC check and stay inside
+       the extraction folder (no absolute paths, no ``..``);
+    2. the model description: FMI 2.0 Co-Simulation, a binary for this
+       platform, and everything ``fmpy.validation.validate_fmu`` reports;
+    3. the binary, in a separate process so that a crashing binary cannot take
+       decosim down: it loads, exports every FMI 2.0 CS function, reports
+       version 2.0, instantiates with the model description's GUID, initialises,
+       accepts every value reference the model description declares, and makes
+       one communication step (the default experiment's step, else 1 ms).
 
     Parameters
     ----------
     path : str or Path
         The ``.fmu`` file.
+    trial : bool
+        Run check 3 (default True).
+    timeout : float
+        Seconds the trial run may take.
 
     Returns
     -------
     list of str
-        The problem found by :func:`read_fmu` (if any), else everything
-        ``fmpy.validation.validate_fmu`` reports.
+        One line per problem, each starting with the file name.
     """
     from fmpy.validation import validate_fmu
 
+    path = Path(path)
+    if not path.is_file():
+        return [f"FMU {path}: " + ("file not found" if not path.exists() else "not a file")]
+    if not zipfile.is_zipfile(path):
+        return [f"FMU {path}: not an FMU (not a zip archive, or corrupt)"]
+    problems = [f"{path}: {p}" for p in _archive_problems(path)]
     try:
         read_fmu(path)
     except FmuError as exc:
-        return [str(exc)]
+        return [*problems, str(exc)]
     try:
-        return [f"{path}: {p}" for p in validate_fmu(str(path))]
+        problems += [f"{path}: {p}" for p in validate_fmu(str(path))]
     except Exception as exc:  # fmpy fails on some broken files instead of reporting
-        return [f"{path}: fmpy validation failed: {exc}"]
+        problems.append(f"{path}: fmpy validation failed: {exc}")
+    if trial:  # the trial extracts only the entries that stay inside its folder
+        problems += [f"{path}: {p}" for p in _trial_problems(path, timeout)]
+    return problems
