@@ -32,9 +32,11 @@ element, falling back to its ``declaredType``.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import math
 import numbers
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,6 +62,10 @@ _TYPE_ALIASES = {
     "Int64": "Integer",
     "UInt64": "Integer",
 }
+
+
+#: variable_info of each ModelDescription already read (they are not changed once read).
+_CACHE: weakref.WeakKeyDictionary[Any, dict[str, VariableInfo]] = weakref.WeakKeyDictionary()
 
 
 @dataclass(frozen=True)
@@ -157,7 +163,8 @@ def variable_info(model_description: Any) -> dict[str, VariableInfo]:
     Returns
     -------
     dict of str to VariableInfo
-        By variable name, in model-description order.
+        By variable name, in model-description order (a fresh dict; the result for
+        a given ModelDescription object is computed once and cached).
 
     Raises
     ------
@@ -165,6 +172,17 @@ def variable_info(model_description: Any) -> dict[str, VariableInfo]:
         If the description cannot be read or declares a non-numeric bound.
     """
     md = _load(model_description)
+    try:
+        return dict(_CACHE[md])
+    except (KeyError, TypeError):  # not read yet, or not weak-referenceable
+        pass
+    out = _read_info(md)
+    with contextlib.suppress(TypeError):
+        _CACHE[md] = out
+    return dict(out)
+
+
+def _read_info(md: Any) -> dict[str, VariableInfo]:
     model = getattr(md, "modelName", None) or "FMU"
     out: dict[str, VariableInfo] = {}
     for v in md.modelVariables:
@@ -290,12 +308,12 @@ def check_parameters(model_description: Any, params: Mapping[str, object], where
     md = _load(model_description)
     infos = variable_info(md)
     model = getattr(md, "modelName", None) or "the FMU"
-    settable = [n for n, i in infos.items() if i.settable]
     problems: list[str] = []
     for key, value in params.items():
         name = str(key)
         info = infos.get(name)
         if info is None:
+            settable = [n for n, i in infos.items() if i.settable]
             close = difflib.get_close_matches(name, settable, n=3, cutoff=0.6)
             if close:
                 hint = "did you mean " + " or ".join(repr(c) for c in close) + "?"
