@@ -128,7 +128,7 @@ def test_csv_units_argument_overrides_header(tmp_path: Path) -> None:
 def test_csv_bad_cell_names_row_and_column(tmp_path: Path) -> None:
     path = tmp_path / "bad.csv"
     path.write_text("time_s,accel_m_s2\n0,0\n0.02,abc\n")
-    with pytest.raises(RecordError, match=r"bad\.csv: row 3, column 'accel_m_s2'"):
+    with pytest.raises(RecordError, match=r"bad\.csv: line 3, column 'accel_m_s2'"):
         read_csv(path)
 
 

@@ -1,16 +1,140 @@
-"""The ``decosim`` command line."""
+"""The ``decosim`` command line.
+
+Every command turns a user's mistake (a system file, an option, an input file)
+into one line ``decosim: error: ...`` naming the file, field or option and what
+was expected, with exit status 2; a simulation that fails part-way exits with
+3 and keeps its partial results; anything else is a bug, reported in one line
+with the path of the saved traceback (exit 70). See :mod:`decosim._crash` for
+the exit codes.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as dt
+import errno
+import math
+import re
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
-__all__ = ["main"]
+from decosim import _crash
+
+__all__ = ["MAX_FLOORS", "build_parser", "main"]
+
+#: Largest building ``decosim new building`` writes (the 1000-floor benchmark, ten times over).
+MAX_FLOORS = 10_000
+
+DESCRIPTION = """\
+Co-simulation of interconnected FMI 2.0 plants with decentralised robust control.
+
+Run a built-in example or a TOML system file, write a system file for an
+N-storey building, design decentralised gains with the thesis's algorithms,
+and build or check the plant FMUs. `decosim COMMAND --help` describes each
+command and its options.
+"""
+
+EPILOG = """\
+exit status: 0 success, 1 `validate` found problems, 2 configuration or usage
+error, 3 a simulation failed part-way (partial results kept), 70 internal error
+(traceback saved), 74 I/O error, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
+"""
 
 
+# -- argparse helpers ------------------------------------------------------------------
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions as written; every option's help ends with its default (when it has one)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            "%(default)" in text
+            or default is None
+            or default is False
+            or default is argparse.SUPPRESS
+            or default == []
+            or not (action.option_strings or action.nargs in ("?", "*"))
+        ):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose epilog may be computed when help is shown (``lazy_epilog``)."""
+
+    lazy_epilog: Callable[[], str] | None = None
+
+    def format_help(self) -> str:
+        if self.lazy_epilog is not None:
+            try:
+                self.epilog = self.lazy_epilog()
+            except Exception as exc:  # help must never fail
+                self.epilog = f"(could not list: {_crash.one_line(exc, 200)})"
+            self.lazy_epilog = None
+        return super().format_help()
+
+
+_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+
+
+def _plain(text: str) -> str:
+    """Docstring text without RST roles and literal markup."""
+    text = _ROLE.sub(r"\1", text).replace("``", "")
+    return re.sub(r"[\\{}]", "", text)  # LaTeX of :math: roles: \epsilon_{N_i} -> epsilon_N_i
+
+
+def _algorithms_epilog() -> str:
+    from decosim.design.registry import algorithms
+
+    lines = ["design algorithms (thesis numbering):"]
+    for number, func in algorithms().items():
+        doc = (func.__doc__ or "").strip().splitlines()
+        summary = _plain(doc[0]) if doc else func.__name__
+        summary = re.sub(r"^Algorithm [0-9-]+:\s*", "", summary)
+        lines.append(f"  {number:5s} {summary}")
+    return "\n".join(lines)
+
+
+def _int_in(lo: int, hi: int | None, what: str) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number of {what}, got {text!r}") from None
+        if value < lo or (hi is not None and value > hi):
+            rng = f">= {lo}" if hi is None else f"between {lo} and {hi}"
+            raise argparse.ArgumentTypeError(f"expected {rng} {what}, got {value}")
+        return value
+
+    parse.__name__ = what  # argparse names the type in its messages
+    return parse
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
+    return value
+
+
+def _pattern(text: str) -> str:
+    if not text or text != text.strip() or any(c.isspace() for c in text):
+        raise argparse.ArgumentTypeError(
+            f"expected a signal name or pattern such as 'floor1.x' or 'floor*.drift', got {text!r}"
+        )
+    return text
+
+
+# -- helpers ---------------------------------------------------------------------------
 def _system(target: str):
+    from decosim.errors import ConfigError
     from decosim.examples import EXAMPLES, example
     from decosim.system import load_system
 
@@ -18,10 +142,80 @@ def _system(target: str):
         return example(target)
     path = Path(target)
     if path.suffix.lower() != ".toml" and not path.exists():
-        from decosim.errors import ConfigError
-
         raise ConfigError(f"{target!r} is neither a built-in example ({', '.join(EXAMPLES)}) nor a file")
     return load_system(path)
+
+
+def _replace(obj: Any, **changes: Any) -> Any:
+    """A copy of a frozen spec (dataclass or pydantic model) with ``changes``."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.replace(obj, **changes)
+    return obj.model_copy(update=changes)
+
+
+def _has_field(obj: Any, name: str) -> bool:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return name in {f.name for f in dataclasses.fields(obj)}
+    return name in getattr(type(obj), "model_fields", {})
+
+
+def _set_fields(system: Any, option: str, **changes: Any) -> Any:
+    from decosim.errors import ConfigError
+
+    missing = [k for k in changes if not _has_field(system, k)]
+    if missing:
+        raise ConfigError(f"{option}: this version's system description has no field {missing[0]!r}")
+    return _replace(system, **changes)
+
+
+def _with_design(system: Any, alg: str) -> Any:
+    """Every ISMC controller's linear part designed with Algorithm ``alg`` (not given gains)."""
+    from decosim.design.registry import algorithm
+
+    algorithm(alg, where="--design")  # unknown algorithm: one line listing the known ones
+    comps = []
+    for c in system.components:
+        if getattr(c, "type", None) == "ismc":
+            opts = getattr(c, "options", None)
+            if isinstance(opts, dict) or (opts is not None and hasattr(opts, "items")):
+                new = {k: v for k, v in opts.items() if k not in ("gains", "gains_from")}
+                new["design"] = alg
+                c = _replace(c, options=new)
+            else:
+                updates = {"design": alg}
+                updates.update({k: None for k in ("gains", "gains_from") if _has_field(c, k)})
+                c = _replace(c, **updates)
+        comps.append(c)
+    return _replace(system, components=tuple(comps))
+
+
+def _case_summary(case: Any) -> str:
+    parts = []
+    disable = tuple(getattr(case, "disable", ()) or ())
+    if disable:
+        parts.append("disable " + ", ".join(disable))
+    faults = tuple(getattr(case, "faults", ()) or ())
+    for f in faults:
+        kind = getattr(f, "kind", "?")
+        extra = f" K={f.K:g}" if kind == "step" and hasattr(f, "K") else ""
+        parts.append(f"fault {getattr(f, 'target', '?')} {kind}{extra}")
+    params = getattr(case, "parameters", {}) or {}
+    n_params = sum(len(v) for v in params.values()) if hasattr(params, "values") else 0
+    if n_params:
+        parts.append(f"{n_params} parameter override(s)")
+    return "; ".join(parts)
+
+
+def _written(out: Path) -> str:
+    if not out.is_dir():
+        return str(out)
+    items = []
+    for p in sorted(out.iterdir()):
+        if p.is_dir():
+            items.append(f"{p.name}/ ({sum(1 for _ in p.rglob('*') if _.is_file())} files)")
+        else:
+            items.append(p.name)
+    return f"{out}: {', '.join(items)}"
 
 
 def _metrics_table(metrics) -> str:
@@ -58,47 +252,67 @@ def _metrics_table(metrics) -> str:
     return "\n".join(parts)
 
 
+def _summary_table(system: Any, metrics: Any) -> str | None:
+    """The family's printed table of ``metrics`` (Table 3-1's layout for buildings)."""
+    from decosim.family import family_of
+
+    family = family_of(getattr(system, "meta", {}) or {})
+    if family is not None:
+        return family.table(metrics) or None
+    if {"floor", "max_abs_drift", "u_min", "f_min"} <= set(metrics.columns):
+        return _metrics_table(metrics)
+    return None
+
+
+# -- commands --------------------------------------------------------------------------
 def cmd_run(args: argparse.Namespace) -> int:
+    import inspect
+
+    from decosim.errors import ConfigError
     from decosim.experiment import run_system
 
     system = _system(args.system)
+    if args.list_cases:
+        for case in system.cases:
+            summary = _case_summary(case)
+            print(f"{case.name}" + (f"    ({summary})" if summary else ""))
+        return 0
     if args.engine:
-        import dataclasses
-
-        system = dataclasses.replace(system, engine=args.engine)
+        system = _replace(system, engine=args.engine)
     if args.design:
-        import dataclasses
-
-        comps = tuple(
-            dataclasses.replace(
-                c,
-                options={
-                    **{k: v for k, v in c.options.items() if k not in ("gains", "gains_from")},
-                    "design": args.design,
-                },
-            )
-            if c.type == "ismc"
-            else c
-            for c in system.components
-        )
-        system = dataclasses.replace(system, components=comps)
+        system = _with_design(system, args.design)
+    if args.no_coupling_check:
+        system = _set_fields(system, "--no-coupling-check", coupling_check=False)
+    if args.record:
+        system = _set_fields(system, "--record", record=tuple(dict.fromkeys(args.record)))
+    if args.every is not None:
+        system = _set_fields(system, "--every", record_every=args.every)
+    if args.float32:
+        system = _set_fields(system, "--float32", record_precision="float32")
+    if args.out is not None and not args.out.strip():
+        raise ConfigError("--out: expected a folder name, got an empty string")
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{system.name}-{stamp}"
+    kwargs: dict[str, Any] = {
+        "cases": args.case,
+        "figures": not args.no_figures,
+        "progress": not args.no_progress,
+    }
+    if "overwrite" in inspect.signature(run_system).parameters:
+        kwargs["overwrite"] = args.overwrite
+    elif args.overwrite:
+        raise ConfigError("--overwrite: not supported by this version's run_system")
     print(
         f"decosim: running {system.name} ({len(system.cases)} case(s), {system.n_steps} steps "
         f"of {system.step:g} s) -> {out}"
     )
-    res = run_system(system, out, cases=args.case, figures=not args.no_figures, progress=not args.no_progress)
-    if res.metrics is not None:
-        print(
-            "\nMaximum responses per floor, cases side by side (cf. thesis Table 3-1, Figs. 3-10 … 3-16):\n"
-        )
-        print(_metrics_table(res.metrics))
-    print(
-        f"\nwrote {out}/results.parquet, gains.json"
-        + (", metrics.csv" if res.metrics is not None else "")
-        + (f", {len(res.figures)} figures in figures/" if res.figures else "")
-    )
+    res = run_system(system, out, **kwargs)
+    metrics = getattr(res, "metrics", None)
+    if metrics is not None:
+        table = _summary_table(system, metrics)
+        if table:
+            print("\n" + table)
+    print(f"\nwrote {_written(Path(getattr(res, 'out', out)))}")
     return 0
 
 
@@ -110,23 +324,68 @@ def cmd_examples(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_record_option(record: str, output: str | None) -> None:
+    from decosim.errors import ConfigError
+
+    if record.startswith("builtin:"):
+        from decosim.records import BUILTIN_RECORDS
+
+        name = record.removeprefix("builtin:")
+        if name not in BUILTIN_RECORDS:
+            raise ConfigError(
+                f"--record: unknown built-in record {name!r}; known: "
+                + ", ".join(f"builtin:{n}" for n in BUILTIN_RECORDS)
+            )
+        return
+    path = Path(record)
+    base = Path(output).parent if output not in (None, "-") else Path.cwd()
+    full = path if path.is_absolute() else base / path
+    if not full.is_file():
+        raise ConfigError(
+            f"--record: no record file {str(full)!r} (a relative path is read from the system file's "
+            "folder); give a .AT2 or .csv file or builtin:<name>"
+        )
+
+
 def cmd_new(args: argparse.Namespace) -> int:
     from decosim.building import building_system, building_toml
+    from decosim.errors import ConfigError
+    from decosim.system import parse_system
 
+    name = args.name if args.name is not None else f"building-{args.floors}"
+    if not name or name != name.strip() or any(c in name for c in '/\\\0"') or "\n" in name:
+        raise ConfigError(
+            f"--name: expected a non-empty name without '/', '\\', quotes or spaces around it, got {name!r}"
+        )
+    _check_record_option(args.record, args.output)
+    n = args.stop / args.step
+    if abs(n - round(n)) > 1e-9 * max(1.0, n):
+        raise ConfigError(
+            f"--stop ({args.stop:g} s) must be a whole number of steps of --step ({args.step:g} s); "
+            f"got {n:.6g} steps"
+        )
     table = building_system(
         args.floors,
         record=args.record,
         stop=args.stop,
         step=args.step,
         controllers=not args.no_controllers,
-        name=args.name or f"building-{args.floors}",
+        name=name,
     )
+    source = Path(args.output).resolve() if args.output not in (None, "-") else None
+    parse_system(table, source)  # never write a file `decosim run` would refuse
     text = building_toml(table)
     if args.output in (None, "-"):
         sys.stdout.write(text)
-    else:
-        Path(args.output).write_text(text)
-        print(f"wrote {args.output}")
+        return 0
+    out = Path(args.output)
+    if out.is_dir():
+        raise ConfigError(f"-o/--output: {out} is a folder; give a file name such as {out / 'system.toml'}")
+    try:
+        out.write_text(text)
+    except OSError as exc:
+        raise ConfigError(f"-o/--output: cannot write {out} ({exc.strerror})") from exc
+    print(f"wrote {args.output}")
     return 0
 
 
@@ -159,19 +418,44 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_design(args: argparse.Namespace) -> int:
+    from decosim.design.registry import algorithm
     from decosim.design_cli import run_design
 
+    algorithm(args.algorithm, where="--algorithm")  # before the (slow) linearisation
     return run_design(_system(args.system), args.algorithm, args.out, args)
+
+
+def _register_campaign(sub: Any) -> None:
+    """``decosim campaign ...``: registered by :mod:`decosim.campaign.cli` when it is installed."""
+    import importlib
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec("decosim.campaign") is not None and (
+            importlib.util.find_spec("decosim.campaign.cli") is not None
+        )
+    except (ImportError, ValueError):
+        found = False
+    if found:
+        importlib.import_module("decosim.campaign.cli").register(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for docs and tests)."""
-    p = argparse.ArgumentParser(prog="decosim", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run a built-in example or a system file")
+    from decosim import __version__
+
+    p = _Parser(prog="decosim", description=DESCRIPTION, epilog=EPILOG, formatter_class=_Formatter)
+    p.add_argument("--version", action="version", version=f"decosim {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+
+    def command(name: str, help: str, description: str | None = None) -> _Parser:
+        return sub.add_parser(name, help=help, description=description or help, formatter_class=_Formatter)
+
+    r = command("run", "run a built-in example or a system file")
     r.add_argument("system", help="example name (see `decosim examples`) or path to a .toml system file")
-    r.add_argument("--out", help="output folder (default runs/<name>-<timestamp>)")
-    r.add_argument("--case", action="append", help="run only this case (repeatable)")
+    r.add_argument("--out", metavar="DIR", help="output folder (default: runs/<name>-<timestamp>)")
+    r.add_argument("--case", action="append", metavar="NAME", help="run only this case (repeatable)")
+    r.add_argument("--list-cases", action="store_true", help="print the system's cases and exit")
     r.add_argument("--no-figures", action="store_true", help="do not write PNG figures")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument(
@@ -180,32 +464,84 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--engine",
         choices=["auto", "native", "python"],
-        help="master loop: compiled C where possible (auto, the default), or always Python",
+        help="master loop: compiled C where possible (auto), or always Python "
+        "(default: the system file's simulation.engine, itself auto by default)",
+    )
+    r.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="clear an output folder that holds another run's results instead of refusing it",
+    )
+    r.add_argument(
+        "--no-coupling-check",
+        action="store_true",
+        help="skip the check that the communication step keeps the coupling stable",
+    )
+    r.add_argument(
+        "--record",
+        action="append",
+        metavar="PATTERN",
+        type=_pattern,
+        help="record only the signals matching this fnmatch pattern, e.g. 'floor*.drift' "
+        "(repeatable; replaces the system file's [record] signals)",
+    )
+    r.add_argument(
+        "--every",
+        metavar="N",
+        type=_int_in(1, None, "steps"),
+        help="record every N-th communication step (default: the system file's record.every, 1)",
+    )
+    r.add_argument(
+        "--float32", action="store_true", help="store recorded signals as float32 (half the disk space)"
     )
     r.set_defaults(func=cmd_run)
-    e = sub.add_parser("examples", help="list the built-in examples")
+
+    e = command("examples", "list the built-in examples")
     e.set_defaults(func=cmd_examples)
-    n = sub.add_parser("new", help="write a system file")
-    n.add_argument("kind", choices=["building"])
-    n.add_argument("--floors", type=int, default=3)
-    n.add_argument("--record", default="builtin:elcentro-peer-180")
-    n.add_argument("--stop", type=float, default=53.7)
-    n.add_argument("--step", type=float, default=1e-3)
-    n.add_argument("--name")
-    n.add_argument("--no-controllers", action="store_true")
-    n.add_argument("-o", "--output", help="file to write (default: standard output)")
+
+    n = command("new", "write a system file")
+    n.add_argument("kind", choices=["building"], help="what to write: an N-storey shear building")
+    n.add_argument(
+        "--floors", type=_int_in(1, MAX_FLOORS, "floors"), default=3, help="number of storeys"
+    )
+    n.add_argument(
+        "--record",
+        default="builtin:elcentro-peer-180",
+        help="ground motion: builtin:<name> or a .AT2/.csv file (relative to the written file)",
+    )
+    n.add_argument("--stop", type=_positive_seconds, default=53.7, help="stop time [s]")
+    n.add_argument("--step", type=_positive_seconds, default=1e-3, help="communication step [s]")
+    n.add_argument("--name", help="system name (default: building-<floors>)")
+    n.add_argument(
+        "--no-controllers", action="store_true", help="no ISMC controllers (passive and no-damper cases)"
+    )
+    n.add_argument("-o", "--output", metavar="FILE", help="file to write (default: standard output)")
     n.set_defaults(func=cmd_new)
-    f = sub.add_parser("fmus", help="build or list the plant FMUs")
-    f.add_argument("action", choices=["build", "list"])
-    f.add_argument("--rebuild", action="store_true")
+
+    f = command("fmus", "build or list the plant FMUs")
+    f.add_argument(
+        "action", choices=["build", "list"], help="build: build (or find in the cache) every plant FMU; "
+        "list: print the shipped models"
+    )
+    f.add_argument("--rebuild", action="store_true", help="build again even where a cached FMU exists")
     f.set_defaults(func=cmd_fmus)
-    v = sub.add_parser("validate", help="check FMUs and print what is wrong")
-    v.add_argument("fmu", nargs="+")
+
+    v = command("validate", "check FMUs and print what is wrong")
+    v.add_argument("fmu", nargs="+", help="FMU file(s) to check")
     v.set_defaults(func=cmd_validate)
-    d = sub.add_parser("design", help="design decentralised gains for every subsystem")
+
+    d = command(
+        "design",
+        "design decentralised gains for every subsystem",
+        "Design decentralised gains for every subsystem of a system with one of the thesis's "
+        "algorithms and print them (and the interconnected closed loop's eigenvalues).",
+    )
+    d.lazy_epilog = _algorithms_epilog
     d.add_argument("system", help="example name or system file")
-    d.add_argument("--algorithm", "-a", default="3-2", help="thesis algorithm number, e.g. 3-2, 3-4, 3-6")
-    d.add_argument("--out", help="write the gains as JSON")
+    d.add_argument(
+        "--algorithm", "-a", default="3-2", help="thesis algorithm number (listed below), e.g. 3-2, 3-4, 3-6"
+    )
+    d.add_argument("--out", metavar="FILE", help="write the gains as JSON")
     d.add_argument(
         "--set",
         action="append",
@@ -213,25 +549,72 @@ def build_parser() -> argparse.ArgumentParser:
         help="tuning input of the algorithm (JSON value), e.g. --set lam=1.9; overrides the system file",
     )
     d.set_defaults(func=cmd_design)
+
+    _register_campaign(sub)
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``decosim`` console script."""
-    from decosim.errors import DecosimError, SimulationError
+_IO_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS, errno.EIO}
 
-    args = build_parser().parse_args(argv)
+
+def _run_command(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from decosim import errors
+
+    interrupted = getattr(errors, "RunInterrupted", ())
     try:
         return int(args.func(args) or 0)
-    except SimulationError as exc:
+    except interrupted as exc:  # type: ignore[misc]
+        import signal
+
+        signum = getattr(exc, "signum", None) or getattr(exc, "signal", None)
+        print(f"decosim: interrupted: {_crash.one_line(exc)}", file=sys.stderr)
+        return _crash.EXIT_SIGTERM if signum == signal.SIGTERM else _crash.EXIT_SIGINT
+    except errors.SimulationError as exc:
         print(f"decosim: error: {exc}\n(partial results were kept on disk)", file=sys.stderr)
-        return 3
-    except DecosimError as exc:
+        return _crash.EXIT_SIMULATION
+    except errors.DecosimError as exc:
         print(f"decosim: error: {exc}", file=sys.stderr)
-        return 2
+        return _crash.EXIT_CONFIG
     except KeyboardInterrupt:
         print("decosim: interrupted", file=sys.stderr)
-        return 130
+        return _crash.EXIT_SIGINT
+    except _crash.Terminated:
+        print("decosim: terminated (SIGTERM)", file=sys.stderr)
+        return _crash.EXIT_SIGTERM
+    except BrokenPipeError:  # `decosim ... | head`: the reader went away; not an error of ours
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
+    except OSError as exc:
+        if exc.errno not in _IO_ERRNOS:
+            return _crash.report_internal_error(exc, argv)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"decosim: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return _crash.EXIT_IO
+    except Exception as exc:
+        return _crash.report_internal_error(exc, argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``decosim`` console script; returns the exit status.
+
+    Usage errors, ``--help`` and ``--version`` end in argparse's ``SystemExit``
+    (status 2 or 0), as for any command-line tool.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    with _crash.sigterm_raises():
+        try:
+            args = build_parser().parse_args(argv)
+        except KeyboardInterrupt:
+            print("decosim: interrupted", file=sys.stderr)
+            return _crash.EXIT_SIGINT
+        except _crash.Terminated:
+            return _crash.EXIT_SIGTERM
+        except Exception as exc:  # a bug in the parser itself (or a campaign plug-in)
+            return _crash.report_internal_error(exc, argv)
+        return _run_command(args, argv)
 
 
 if __name__ == "__main__":

@@ -10,8 +10,11 @@ from linearising the FMUs and closing the plant-to-plant connections
 from __future__ import annotations
 
 import argparse
+import difflib
 import inspect
 import json
+import math
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -25,7 +28,7 @@ from decosim.errors import ConfigError
 from decosim.linear_system import linear_system
 from decosim.system import SystemSpec
 
-__all__ = ["design_system", "format_table", "run_design"]
+__all__ = ["check_options", "design_system", "format_table", "run_design"]
 
 
 def _subsystem_specs(system: SystemSpec) -> list[dict[str, Any]]:
@@ -187,11 +190,87 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+_SCALARS: dict[str, tuple[type, ...]] = {"float": (int, float), "int": (int,), "bool": (bool,), "str": (str,)}
+
+
+def _finite(value: Any) -> bool:
+    """No NaN or infinity anywhere in a JSON value."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(_finite(v) for v in value.values())
+    if isinstance(value, list):
+        return all(_finite(v) for v in value)
+    return True
+
+
+def _matches(value: Any, alternative: str) -> bool:
+    """Does a JSON value fit one alternative of a type annotation (``float``, ``Sequence[int]``, ...)?"""
+    alternative = alternative.strip()
+    if alternative in ("Any", "object"):
+        return True
+    if alternative == "None":
+        return value is None
+    if alternative in _SCALARS:
+        if isinstance(value, bool) and alternative != "bool":
+            return False
+        return isinstance(value, _SCALARS[alternative])
+    m = re.fullmatch(r"(?:Sequence|list|tuple)\[(\w+)(?:, \.\.\.)?\]", alternative)
+    if m:
+        return isinstance(value, list) and bool(value) and all(_matches(v, m.group(1)) for v in value)
+    if alternative.startswith(("Mapping", "dict")):
+        return isinstance(value, dict)
+    return True  # an annotation this checker does not read: leave it to the algorithm
+
+
+def check_options(func: Any, options: dict[str, Any], where: str = "--set") -> dict[str, Any]:
+    """Check tuning inputs against the signature of a design function.
+
+    Every key must be a keyword parameter of ``func``; every value must be
+    finite and fit the parameter's annotation (``float``, ``int``,
+    ``float | Sequence[float]``, ...). Integers given for a ``float`` become floats.
+
+    Raises
+    ------
+    ConfigError
+        Naming the option, the parameter and what it expects.
+    """
+    params = list(inspect.signature(func).parameters.values())[1:]  # the first is the model
+    allowed = {p.name: p for p in params if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
+    name = getattr(func, "__name__", "the algorithm")
+    out: dict[str, Any] = {}
+    for key, value in options.items():
+        par = allowed.get(key)
+        if par is None:
+            hint = difflib.get_close_matches(key, list(allowed), n=1)
+            raise ConfigError(
+                f"{where} {key}: {name} has no tuning input {key!r}"
+                + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                + f"; it takes {', '.join(allowed) or 'none'}"
+            )
+        if not _finite(value):
+            raise ConfigError(f"{where} {key}: expected finite numbers, got {value!r}")
+        ann = par.annotation
+        if ann is inspect.Parameter.empty:
+            ann = "Any"
+        elif not isinstance(ann, str):
+            ann = getattr(ann, "__name__", "Any")
+        alternatives = [a.strip() for a in ann.split("|")]
+        if not any(_matches(value, a) for a in alternatives):
+            raise ConfigError(f"{where} {key}: {name} expects {ann} for {key!r}, got {value!r}")
+        if "float" in alternatives and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        out[key] = value
+    return out
+
+
 def run_design(system: SystemSpec, alg: str, out: str | None, args: argparse.Namespace) -> int:
     """CLI body of ``decosim design``."""
+    func = algorithm(alg, where="--algorithm")
     options: dict[str, Any] = {}
     for item in getattr(args, "set", None) or []:
         key, sep, value = item.partition("=")
+        key = key.strip()
         if not sep or not key:
             raise ConfigError(
                 f"--set {item!r}: expected KEY=VALUE (VALUE in JSON, e.g. lam=1.9 or Y=[[0,1]])"
@@ -199,13 +278,23 @@ def run_design(system: SystemSpec, alg: str, out: str | None, args: argparse.Nam
         try:
             options[key] = json.loads(value)
         except json.JSONDecodeError:
-            options[key] = value
+            options[key] = value  # a bare word: a string option such as formulation=lmi
+    options = check_options(func, options)
+    given = ", ".join(f"{k}={v!r}" for k, v in options.items())
     try:
         result = design_system(system, alg, options)
     except TypeError as exc:
         raise ConfigError(f"Algorithm {alg}: {exc}") from exc
+    except (ValueError, IndexError, np.linalg.LinAlgError) as exc:
+        if not options:
+            raise
+        # the tuning inputs are the user's: a shape or value the algorithm cannot use
+        raise ConfigError(f"--set: Algorithm {alg} cannot use {given}: {exc}") from exc
     print(format_table(result))
     if out:
-        Path(out).write_text(json.dumps(result, indent=2))
+        try:
+            Path(out).write_text(json.dumps(result, indent=2))
+        except OSError as exc:
+            raise ConfigError(f"--out: cannot write {out} ({exc.strerror})") from exc
         print(f"\nwrote {out}")
     return 0

@@ -17,7 +17,9 @@ the instance, the variable and the value and carries the FMU's own log message
 from __future__ import annotations
 
 import atexit
+import contextlib
 import logging
+import os
 import shutil
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -43,7 +45,7 @@ from decosim.errors import ConfigError, FmuError
 from decosim.fmu_params import check_parameters
 from decosim.units import Unit
 
-__all__ = ["FmuUnit"]
+__all__ = ["FmuUnit", "load_slave"]
 
 _EXTRACTED: dict[tuple[str, float], str] = {}
 
@@ -89,6 +91,58 @@ class _FmuLog:
         """Messages logged after ``mark`` (as many as the buffer still holds)."""
         n = min(self.mark - mark, len(self.messages))
         return list(self.messages)[len(self.messages) - n :] if n > 0 else []
+
+
+def load_slave(
+    path: Path, md: Any, instance_name: str, where: str = "", log: _FmuLog | None = None
+) -> FMU2Slave:
+    """Extract ``path``, load its binary and instantiate it, keeping the working directory.
+
+    fmpy changes into the binary's folder while loading it and stays there when
+    the load fails; the working directory is restored whatever happens, so a
+    relative output folder cannot move.
+
+    Raises
+    ------
+    FmuError
+        Naming ``where`` and the file: an archive that cannot be extracted, a
+        binary that cannot be loaded, or an instantiation the FMU refuses
+        (a GUID that does not match the binary, for example), with the
+        messages the FMU logged (``log``: the instance's logger callbacks).
+    """
+    prefix = f"{where}: " if where else ""
+    cwd = os.getcwd()
+    try:
+        try:
+            unzipdir = _extract_once(path)
+        except Exception as exc:  # zipfile / OS errors of a damaged archive
+            raise FmuError(f"{prefix}cannot extract FMU {path}: {exc}") from exc
+        try:
+            fmu = FMU2Slave(
+                guid=md.guid,
+                unzipDirectory=unzipdir,
+                modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName=instance_name,
+            )
+        except Exception as exc:  # fmpy raises plain Exception for a missing or broken binary
+            raise FmuError(f"{prefix}cannot load the binary of FMU {path}: {exc}") from exc
+        try:
+            if log is not None:
+                fmu.instantiate(callbacks=log.callbacks)
+            else:
+                fmu.instantiate()
+        except Exception as exc:
+            with contextlib.suppress(Exception):
+                fmu.freeLibrary()
+            said = "; ".join(log.since(0)) if log is not None else ""
+            raise FmuError(
+                f"{prefix}FMU {path} refused fmi2Instantiate (guid {md.guid!r}): "
+                + (said or f"{exc} (a model description that does not match its binary?)")
+            ) from exc
+    finally:
+        if os.getcwd() != cwd:
+            os.chdir(cwd)
+    return fmu
 
 
 @atexit.register
@@ -205,20 +259,8 @@ class FmuUnit(Unit):
             raise FmuError(f"{self.where}: {exc}{self._fmu_says(mark)}") from exc
 
     def _instantiate(self) -> None:
-        md = self.model_description
-        unzipdir = _extract_once(self.path)
         self._log = _FmuLog()
-        try:
-            fmu = FMU2Slave(
-                guid=md.guid,
-                unzipDirectory=unzipdir,
-                modelIdentifier=md.coSimulation.modelIdentifier,
-                instanceName=self.name,
-            )
-            fmu.instantiate(callbacks=self._log.callbacks)
-        except Exception as exc:  # fmpy raises plain Exception / OSError here
-            raise FmuError(f"{self.where}: cannot load or instantiate {self.path}: {exc}") from exc
-        self._fmu = fmu
+        self._fmu = load_slave(self.path, self.model_description, self.name, self.where, self._log)
 
     def initialize(self, t0: float, t_stop: float) -> None:
         """(Re)initialise: reset if already run, apply start values, init mode."""

@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
 
 from decosim.errors import ConfigError, FmuError
 
@@ -115,7 +114,7 @@ def linearize_fmu(
     -------
     LinearModel
     """
-    from decosim.fmu_unit import _extract_once
+    from decosim.fmu_unit import _FmuLog, load_slave
     from decosim.fmus.inspect import read_fmu
 
     path = Path(path)
@@ -147,15 +146,10 @@ def linearize_fmu(
         raise ConfigError(f"{path}: the FMU provides no directional derivatives for states {states}")
     use_dd = can_dd and method != "differences"
 
-    fmu = FMU2Slave(
-        guid=md.guid,
-        unzipDirectory=_extract_once(path),
-        modelIdentifier=md.coSimulation.modelIdentifier,
-        instanceName="linearize",
-    )
+    log = _FmuLog()  # alive as long as the instance: it holds the callbacks
+    fmu = load_slave(path, md, "linearize", "linearize", log)
     vr = {n: by_name[n].valueReference for n in by_name}
     try:
-        fmu.instantiate()
         first = True
 
         def trial(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
