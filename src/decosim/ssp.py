@@ -1,0 +1,520 @@
+"""SSP 1.0 (System Structure and Parameterization) in and out.
+
+:func:`read_ssp` turns an ``.ssp`` archive into a system table (the layout of a
+TOML system file, checked by :func:`decosim.system.parse_system`);
+:func:`export_ssp` writes a system's FMUs, their connections (with linear
+transformations), parameter bindings (``.ssv``) and the communication step
+into an ``.ssp`` that OMSimulator, libcosim and fmpy read.
+
+What SSP cannot hold — recorded signals, our controllers and observers,
+faults, cases, the recorded signals — goes into a *controllers file*, a TOML
+file in the system-file layout that names the SSP's signals; ``decosim run
+system.ssp --controllers controllers.toml`` joins the two again. A signal
+between an FMU and such a component crosses the SSD as a system-level
+connector named exactly like that component's signal (``ground.value``), so
+the SSD alone stays a valid, runnable system for other tools.
+
+Why our own small reader and writer (stdlib ElementTree) and not
+``pyssp-standard``: version 0.9.1 does not read the ``ssc:LinearTransformation``
+of a connection, which decosim's connections need, and FMPy's reader has no
+error reporting; the SSD written here is checked against the SSP 1.0 XSDs
+that FMPy ships (``fmpy/ssp/schema``) in the tests.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path, PurePosixPath
+from typing import Any
+from xml.etree import ElementTree as ET
+
+from decosim.errors import ConfigError
+
+__all__ = ["export_ssp", "read_ssp"]
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "ssb": "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary",
+}
+#: Annotation type under which decosim stores what SSP has no element for.
+ANNOTATION = "org.decosim.simulation"
+SSD_NAME = "SystemStructure.ssd"
+SUPPORTED_VERSIONS = ("1.0",)
+
+for _prefix, _uri in NS.items():
+    ET.register_namespace(_prefix, _uri)
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+# --------------------------------------------------------------------------- reading
+def _extract(path: Path) -> Path:
+    """Extract the archive once into the cache (content-addressed), return the folder."""
+    from decosim.fmus import cache_dir
+
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    folder = cache_dir().parent / "ssp" / f"{path.stem}-{digest}"
+    if (folder / ".complete").exists():
+        return folder
+    tmp = folder.with_name(folder.name + f".tmp{id(folder)}")
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            parts = PurePosixPath(info.filename).parts
+            if info.filename.startswith("/") or ".." in parts or "\\" in info.filename:
+                raise ConfigError(f"{path}: archive entry {info.filename!r} escapes the extraction folder")
+            zf.extract(info, tmp)
+    (tmp / ".complete").write_text("")
+    try:
+        tmp.rename(folder)
+    except OSError:  # another process extracted it meanwhile
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
+    return folder
+
+
+def _float(text: str | None, where: str, default: float | None = None) -> float:
+    if text is None:
+        if default is None:
+            raise ConfigError(f"{where}: missing")
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"{where}: expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{where}: expected a finite number, got {text!r}")
+    return value
+
+
+def _ssv_values(path: Path, where: str) -> dict[str, Any]:
+    """Parameter values of an ``.ssv`` file: ``name -> value``."""
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise ConfigError(f"{where}: cannot read parameter values {path.name} ({exc})") from None
+    values: dict[str, Any] = {}
+    for par in root.iter(_q("ssv", "Parameter")):
+        name = par.get("name")
+        if not name:
+            raise ConfigError(f"{where}: {path.name}: a Parameter without a name")
+        for kind, conv in (("Real", float), ("Integer", int), ("Boolean", None), ("String", str)):
+            el = par.find(f"ssv:{kind}", NS)
+            if el is None:
+                continue
+            raw = el.get("value")
+            if raw is None:
+                raise ConfigError(f"{where}: {path.name}: parameter {name!r} has no value")
+            if conv is None:
+                values[name] = raw.strip().lower() in ("true", "1")
+            else:
+                try:
+                    values[name] = conv(raw)
+                except ValueError:
+                    raise ConfigError(
+                        f"{where}: {path.name}: parameter {name!r}: expected {kind}, got {raw!r}"
+                    ) from None
+            break
+        else:
+            raise ConfigError(f"{where}: {path.name}: parameter {name!r} has no Real/Integer/Boolean/String")
+    return values
+
+
+def read_ssp(path: str | Path, controllers: str | Path | None = None) -> dict[str, Any]:
+    """Read an ``.ssp`` (and optionally a controllers file) into a system table.
+
+    Parameters
+    ----------
+    path : str or Path
+        The SSP archive (``SystemStructure.ssd`` plus ``resources/``).
+    controllers : str or Path, optional
+        A TOML file in the system-file layout whose components, connections,
+        faults, cases, ``record`` and ``meta`` are added to the SSP's system.
+
+    Returns
+    -------
+    dict
+        A system table for :func:`decosim.system.parse_system`.
+
+    Raises
+    ------
+    ConfigError
+        For a missing SSD, an unsupported SSP version, duplicate names, an
+        unknown component source, a connection to a missing connector, or a
+        bad controllers file; each message names the file and the element.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: SSP file not found")
+    if not zipfile.is_zipfile(path):
+        raise ConfigError(f"{path}: not an SSP archive (not a zip file)")
+    with zipfile.ZipFile(path) as zf:
+        if SSD_NAME not in zf.namelist():
+            raise ConfigError(f"{path}: no {SSD_NAME} in the archive")
+    folder = _extract(path)
+    where = f"{path}: {SSD_NAME}"
+    try:
+        root = ET.parse(folder / SSD_NAME).getroot()
+    except ET.ParseError as exc:
+        raise ConfigError(f"{where}: not well-formed XML ({exc})") from None
+    if root.tag != _q("ssd", "SystemStructureDescription"):
+        raise ConfigError(f"{where}: the root element is not ssd:SystemStructureDescription")
+    version = root.get("version")
+    if version not in SUPPORTED_VERSIONS:
+        raise ConfigError(f"{where}: SSP version {version!r} is not supported (supported: 1.0)")
+    system = root.find("ssd:System", NS)
+    if system is None:
+        raise ConfigError(f"{where}: no ssd:System element")
+
+    components: list[dict[str, Any]] = []
+    connectors: dict[str, set[str]] = {}  # element name ('' = the system) -> connector names
+    sys_connectors = {c.get("name", "") for c in system.findall("ssd:Connectors/ssd:Connector", NS)}
+    connectors[""] = sys_connectors
+    elements = system.find("ssd:Elements", NS)
+    for i, comp in enumerate([] if elements is None else list(elements)):
+        tag = comp.tag.split("}")[-1]
+        cw = f"{where}: Elements[{i}]"
+        if tag == "System":
+            raise ConfigError(f"{cw}: nested systems are not supported; flatten the SSD")
+        if tag != "Component":
+            raise ConfigError(f"{cw}: element ssd:{tag} is not supported")
+        name = comp.get("name") or ""
+        cw = f"{where}: component {name!r}"
+        if not name or "." in name:
+            raise ConfigError(f"{cw}: a component needs a name without dots")
+        if name in connectors:
+            raise ConfigError(f"{cw}: duplicate component name")
+        ctype = comp.get("type", "application/x-fmu-sharedlibrary")
+        if ctype != "application/x-fmu-sharedlibrary":
+            raise ConfigError(f"{cw}: type {ctype!r} is not supported (only FMUs)")
+        source = comp.get("source")
+        if not source:
+            raise ConfigError(f"{cw}: no source")
+        fmu = folder / source
+        if source.startswith("/") or ".." in PurePosixPath(source).parts or not fmu.is_file():
+            raise ConfigError(f"{cw}: source {source!r} is not a file in the archive")
+        names = [c.get("name", "") for c in comp.findall("ssd:Connectors/ssd:Connector", NS)]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ConfigError(f"{cw}: duplicate connector(s) {sorted(dup)}")
+        connectors[name] = set(names)
+        params: dict[str, Any] = {}
+        for b in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            src = b.get("source")
+            prefix = b.get("prefix", "")
+            if src is None:  # inline values
+                values: dict[str, Any] = {}
+                inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+                if inline is not None:
+                    tmp = ET.ElementTree(inline)
+                    tmp_path = folder / f".inline-{name}.ssv"
+                    tmp.write(tmp_path)
+                    values = _ssv_values(tmp_path, cw)
+            else:
+                ssv = folder / src
+                if src.startswith("/") or ".." in PurePosixPath(src).parts or not ssv.is_file():
+                    raise ConfigError(f"{cw}: parameter binding source {src!r} is not a file in the archive")
+                values = _ssv_values(ssv, cw)
+            for k, v in values.items():
+                params[k.removeprefix(prefix) if prefix else k] = v
+        entry: dict[str, Any] = {"name": name, "type": "fmu", "fmu": str(fmu)}
+        if params:
+            entry["parameters"] = params
+        components.append(entry)
+
+    connections: list[dict[str, Any]] = []
+    for i, con in enumerate(system.findall("ssd:Connections/ssd:Connection", NS)):
+        cw = f"{where}: Connections[{i}]"
+        ends = []
+        for side in ("start", "end"):
+            elem = con.get(f"{side}Element", "")
+            conn = con.get(f"{side}Connector")
+            if not conn:
+                raise ConfigError(f"{cw}: no {side}Connector")
+            if elem not in connectors:
+                raise ConfigError(f"{cw}: {side}Element {elem!r} is not a component of the system")
+            if conn not in connectors[elem]:
+                owner = f"component {elem!r}" if elem else "the system"
+                raise ConfigError(f"{cw}: {side}Connector {conn!r} is not a connector of {owner}")
+            ends.append(f"{elem}.{conn}" if elem else conn)
+        if not con.get("endElement"):
+            continue  # to a system output: for other tools; decosim records the FMU output itself
+        entry = {"from": ends[0], "to": ends[1]}
+        lt = con.find("ssc:LinearTransformation", NS)
+        if lt is not None:
+            entry["factor"] = _float(lt.get("factor"), f"{cw}: factor", 1.0)
+            entry["offset"] = _float(lt.get("offset"), f"{cw}: offset", 0.0)
+        connections.append(entry)
+
+    table: dict[str, Any] = {"name": system.get("name") or path.stem, "components": components}
+    sim: dict[str, Any] = {}
+    order: list[str] = []
+    exp = root.find("ssd:DefaultExperiment", NS)
+    if exp is not None:
+        start = _float(exp.get("startTime"), f"{where}: DefaultExperiment startTime", 0.0)
+        if start != 0.0:
+            raise ConfigError(f"{where}: DefaultExperiment startTime {start}: runs start at 0")
+        if exp.get("stopTime") is not None:
+            sim["stop"] = _float(exp.get("stopTime"), f"{where}: DefaultExperiment stopTime")
+    for ann in root.iter(_q("ssc", "Annotation")):
+        if ann.get("type") == ANNOTATION:
+            el = ann.find("Simulation")
+            if el is not None:
+                for key in ("step", "scheme", "inputs"):
+                    if el.get(key) is not None:
+                        sim[key] = _float(el.get(key), f"{where}: {key}") if key == "step" else el.get(key)
+                order = [n for n in (el.get("order") or "").split(",") if n]
+        elif ann.get("type") == "com.opensimulationplatform":
+            for el in ann.iter():
+                if el.tag.endswith("FixedStepAlgorithm") and el.get("baseStepSize") and "step" not in sim:
+                    sim["step"] = _float(el.get("baseStepSize"), f"{where}: baseStepSize")
+    if sim:
+        table["simulation"] = sim
+
+    if controllers is not None:
+        _join_controllers(table, Path(controllers), sys_connectors)
+    # system connectors must be the signals of the controllers file's components
+    names = {c["name"] for c in table["components"]}
+    for c in connections:
+        for end in (c["from"], c["to"]):
+            if "." not in end or end.split(".", 1)[0] not in names:
+                hint = " (pass the controllers file that defines it)" if controllers is None else ""
+                raise ConfigError(f"{where}: system connector {end!r} names no component{hint}")
+    table["connections"] = connections + list(table.get("connections", []))
+    if order and sorted(order) == sorted(names):  # the component order of the exported system
+        rank = {n: i for i, n in enumerate(order)}
+        table["components"].sort(key=lambda c: rank[c["name"]])
+    return table
+
+
+def _join_controllers(table: dict[str, Any], path: Path, sys_connectors: set[str]) -> None:
+    try:
+        extra = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the controllers file ({exc.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not a valid TOML file ({exc})") from None
+    allowed = {"components", "connections", "faults", "cases", "record", "meta", "name", "simulation"}
+    unknown = set(extra) - allowed
+    if unknown:
+        raise ConfigError(f"{path}: unknown table(s) {sorted(unknown)}; allowed {sorted(allowed)}")
+    have = {c["name"] for c in table["components"]}
+    for i, comp in enumerate(extra.get("components", [])):
+        name = comp.get("name") if isinstance(comp, Mapping) else None
+        if name in have:
+            raise ConfigError(f"{path}: components[{i}]: {name!r} is already a component of the SSP")
+    table["components"] = table["components"] + list(extra.get("components", []))
+    table["connections"] = list(extra.get("connections", []))
+    for key in ("faults", "cases", "record", "meta"):
+        if key in extra:
+            table[key] = extra[key]
+    if "simulation" in extra:  # the controllers file may refine what SSP says
+        table["simulation"] = {**table.get("simulation", {}), **extra["simulation"]}
+    if "name" in extra:
+        table["name"] = extra["name"]
+
+
+# --------------------------------------------------------------------------- writing
+def _fmt(v: Any) -> str:
+    return repr(float(v)) if isinstance(v, float) else str(v)
+
+
+def _ssv(name: str, params: Mapping[str, Any]) -> bytes:
+    root = ET.Element(_q("ssv", "ParameterSet"), {"version": "1.0", "name": name})
+    pars = ET.SubElement(root, _q("ssv", "Parameters"))
+    for k, v in params.items():
+        p = ET.SubElement(pars, _q("ssv", "Parameter"), {"name": k})
+        if isinstance(v, bool):
+            ET.SubElement(p, _q("ssv", "Boolean"), {"value": "true" if v else "false"})
+        elif isinstance(v, int):
+            ET.SubElement(p, _q("ssv", "Integer"), {"value": str(v)})
+        elif isinstance(v, float):
+            ET.SubElement(p, _q("ssv", "Real"), {"value": repr(v)})
+        else:
+            ET.SubElement(p, _q("ssv", "String"), {"value": str(v)})
+    return ET.tostring(root, xml_declaration=True, encoding="UTF-8")
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v) if not (isinstance(v, float) and math.isinf(v)) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise ConfigError(f"cannot write {v!r} to TOML")
+
+
+def _key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
+
+
+def export_ssp(
+    table: Mapping[str, Any], out: str | Path, fmus: Mapping[str, Path]
+) -> tuple[Path, Path | None]:
+    """Write a system as ``out`` (.ssp) plus a controllers file for what SSP cannot hold.
+
+    Parameters
+    ----------
+    table : mapping
+        The system table (the layout of a system file, as an example or
+        :func:`tomllib.load` gives it).
+    out : str or Path
+        The ``.ssp`` file to write.
+    fmus : mapping
+        Component name -> the FMU file to pack (``builtin:`` FMUs resolved).
+
+    Returns
+    -------
+    (Path, Path or None)
+        The ``.ssp`` and the controllers file (``<out stem>.controllers.toml``
+        beside it; None when every component is an FMU and there are no
+        faults, cases or recorded signals to keep).
+    """
+    out = Path(out)
+    comps = list(table.get("components", []))
+    fmu_names = [c["name"] for c in comps if c.get("type") == "fmu"]
+    other = [c for c in comps if c.get("type") != "fmu"]
+    root = ET.Element(
+        _q("ssd", "SystemStructureDescription"),
+        {"version": "1.0", "name": str(table.get("name", out.stem))},
+    )
+    system = ET.SubElement(root, _q("ssd", "System"), {"name": str(table.get("name", out.stem))})
+    links_fmu, links_other = [], []
+    sys_in: list[str] = []
+    sys_out: list[str] = []
+    per_comp: dict[str, dict[str, str]] = {n: {} for n in fmu_names}
+    for c in table.get("connections", []):
+        (si, sv), (di, dv) = c["from"].split(".", 1), c["to"].split(".", 1)
+        if si in per_comp and di in per_comp:
+            per_comp[si][sv], per_comp[di][dv] = "output", "input"
+            links_fmu.append(c)
+        elif di in per_comp:  # a controller's or record's signal into an FMU: a system input
+            per_comp[di][dv] = "input"
+            if c["from"] not in sys_in:
+                sys_in.append(c["from"])
+            links_fmu.append(c)
+        elif si in per_comp:  # an FMU output read by a controller: a system output
+            per_comp[si][sv] = "output"
+            if c["from"] not in sys_out:
+                sys_out.append(c["from"])
+            links_fmu.append({"from": c["from"], "to": c["from"], "_sysout": True})
+            links_other.append(c)
+        else:
+            links_other.append(c)
+    if sys_in or sys_out:
+        conns = ET.SubElement(system, _q("ssd", "Connectors"))
+        for n in sys_in:
+            ET.SubElement(
+                ET.SubElement(conns, _q("ssd", "Connector"), {"name": n, "kind": "input"}), _q("ssc", "Real")
+            )
+        for n in sys_out:
+            ET.SubElement(
+                ET.SubElement(conns, _q("ssd", "Connector"), {"name": f"{n}", "kind": "output"}),
+                _q("ssc", "Real"),
+            )
+    elements = ET.SubElement(system, _q("ssd", "Elements"))
+    files: dict[str, bytes] = {}
+    for c in comps:
+        if c.get("type") != "fmu":
+            continue
+        name = c["name"]
+        comp = ET.SubElement(
+            elements,
+            _q("ssd", "Component"),
+            {"name": name, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{name}.fmu"},
+        )
+        files[f"resources/{name}.fmu"] = Path(fmus[name]).read_bytes()
+        if per_comp[name]:
+            conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+            for var, kind in per_comp[name].items():
+                ET.SubElement(
+                    ET.SubElement(conns, _q("ssd", "Connector"), {"name": var, "kind": kind}),
+                    _q("ssc", "Real"),
+                )
+        params = c.get("parameters") or {}
+        if params:
+            binds = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
+            ET.SubElement(binds, _q("ssd", "ParameterBinding"), {"source": f"resources/{name}.ssv"})
+            files[f"resources/{name}.ssv"] = _ssv(name, params)
+    cons = ET.SubElement(system, _q("ssd", "Connections"))
+    for c in links_fmu:
+        (si, sv), (di, dv) = c["from"].split(".", 1), c["to"].split(".", 1)
+        if c.get("_sysout"):
+            attrs = {"startElement": si, "startConnector": sv, "endConnector": c["from"]}
+        elif si in per_comp:
+            attrs = {"startElement": si, "startConnector": sv, "endElement": di, "endConnector": dv}
+        else:
+            attrs = {"startConnector": c["from"], "endElement": di, "endConnector": dv}
+        con = ET.SubElement(cons, _q("ssd", "Connection"), attrs)
+        factor, offset = float(c.get("factor", 1.0)), float(c.get("offset", 0.0))
+        if factor != 1.0 or offset != 0.0:
+            ET.SubElement(
+                con, _q("ssc", "LinearTransformation"), {"factor": _fmt(factor), "offset": _fmt(offset)}
+            )
+    sim = dict(table.get("simulation", {}))
+    anns = ET.SubElement(root, _q("ssd", "Annotations"))
+    ann = ET.SubElement(anns, _q("ssc", "Annotation"), {"type": ANNOTATION})
+    attrs = {k: _fmt(v) for k, v in sim.items() if k in ("step", "scheme", "inputs")}
+    attrs["order"] = ",".join(c["name"] for c in comps)
+    ET.SubElement(ann, "Simulation", attrs)
+    osp = ET.SubElement(anns, _q("ssc", "Annotation"), {"type": "com.opensimulationplatform"})
+    ET.SubElement(
+        ET.SubElement(osp, "{https://opensimulationplatform.com/SSP/OSPAnnotations}Algorithm"),
+        "{https://opensimulationplatform.com/SSP/OSPAnnotations}FixedStepAlgorithm",
+        {"baseStepSize": _fmt(sim.get("step", 1e-3))},
+    )
+    exp_attrs = {"startTime": "0.0"}
+    if "stop" in sim:
+        exp_attrs["stopTime"] = _fmt(sim["stop"])
+    # schema order: System, Enumerations, Units, DefaultExperiment, Annotations
+    root.remove(anns)
+    ET.SubElement(root, _q("ssd", "DefaultExperiment"), exp_attrs)
+    root.append(anns)
+    files[SSD_NAME] = ET.tostring(root, xml_declaration=True, encoding="UTF-8")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in files.items():
+            zf.writestr(name, data)
+    tmp.replace(out)
+
+    keep = {k: table[k] for k in ("faults", "cases", "record", "meta") if k in table}
+    rest = {k: v for k, v in sim.items() if k not in ("step", "stop", "scheme", "inputs")}
+    if rest:
+        keep["simulation"] = rest
+    if not other and not keep:
+        return out, None
+    lines = [
+        f"# Controllers file of {out.name}: what SSP cannot hold (decosim components that are",
+        "# not FMUs, their connections, faults, cases, recording). Run both with",
+        f"#   decosim run {out.name} --controllers {out.stem}.controllers.toml",
+        "",
+    ]
+    for key in ("simulation", "meta", "record"):
+        if key in keep:
+            lines += [f"[{key}]"] + [f"{_key(k)} = {_toml_value(v)}" for k, v in keep[key].items()] + [""]
+    for c in other:
+        lines += ["[[components]]"] + [f"{_key(k)} = {_toml_value(v)}" for k, v in c.items()] + [""]
+    for c in links_other:
+        lines += ["[[connections]]"] + [f"{_key(k)} = {_toml_value(v)}" for k, v in c.items()] + [""]
+    for key in ("faults", "cases"):
+        for item in keep.get(key, []):
+            lines += [f"[[{key}]]"] + [f"{_key(k)} = {_toml_value(v)}" for k, v in item.items()] + [""]
+    ctrl = out.with_name(f"{out.stem}.controllers.toml")
+    tmp = ctrl.with_name(ctrl.name + ".tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(ctrl)
+    return out, ctrl
