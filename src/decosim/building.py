@@ -274,11 +274,13 @@ def building_toml(system: dict[str, Any]) -> str:
         "[simulation]",
     ]
     out += [f"{k} = {_toml_value(v)}" for k, v in system["simulation"].items()]
-    for sec in ("components", "connections", "cases"):
+    for sec in ("components", "connections", "faults", "cases"):
         for item in system.get(sec, []):
             out += ["", f"[[{sec}]]"]
             out += [f"{_key(k)} = {_toml_value(v)}" for k, v in item.items()]
-    out += ["", "[record]", f"signals = {_toml_value(system['record']['signals'])}"]
+    if system.get("record"):  # every key of the table (signals, every, precision)
+        out += ["", "[record]"]
+        out += [f"{_key(k)} = {_toml_value(v)}" for k, v in system["record"].items()]
     out += ["", "[meta]"]
     out += [f"{_key(k)} = {_toml_value(v)}" for k, v in system.get("meta", {}).items()]
     return "\n".join(out) + "\n"

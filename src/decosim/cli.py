@@ -177,14 +177,14 @@ def _with_design(system: Any, alg: str) -> Any:
     for c in system.components:
         if getattr(c, "type", None) == "ismc":
             opts = getattr(c, "options", None)
-            if isinstance(opts, dict) or (opts is not None and hasattr(opts, "items")):
-                new = {k: v for k, v in opts.items() if k not in ("gains", "gains_from")}
-                new["design"] = alg
-                c = _replace(c, options=new)
-            else:
+            if _has_field(c, "design"):  # typed spec (decosim.kinds.ismc); `options` is a read-only view
                 updates = {"design": alg}
                 updates.update({k: None for k in ("gains", "gains_from") if _has_field(c, k)})
                 c = _replace(c, **updates)
+            elif isinstance(opts, dict) or (opts is not None and hasattr(opts, "items")):
+                new = {k: v for k, v in opts.items() if k not in ("gains", "gains_from")}
+                new["design"] = alg
+                c = _replace(c, options=new)
         comps.append(c)
     return _replace(system, components=tuple(comps))
 

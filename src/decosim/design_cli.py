@@ -35,16 +35,18 @@ def _subsystem_specs(system: SystemSpec) -> list[dict[str, Any]]:
     specs = []
     for c in system.components:
         if c.type == "ismc":
-            o = c.options
-            dist = o.get("disturbance", ())
+            if len(c.input) != 1:
+                raise ConfigError(
+                    f"{c.where}.input: `decosim design` needs one control input, got {list(c.input)}"
+                )
             specs.append(
                 {
-                    "plant": o["plant"],
+                    "plant": c.plant,
                     "controller": c.name,
-                    "input": o.get("input", "u"),
-                    "disturbance": [dist] if isinstance(dist, str) else list(dist),
-                    "linearize": dict(o.get("linearize_parameters", {})),
-                    "design_options": dict(o.get("design_options", {})),
+                    "input": c.input[0],
+                    "disturbance": list(c.disturbance),
+                    "linearize": dict(c.linearize_parameters),
+                    "design_options": dict(c.design_options),
                 }
             )
     return specs

@@ -1,73 +1,105 @@
 """The system description: components, connections, faults, cases, recording.
 
-Pure data (frozen dataclasses) with no runtime state, loaded from a TOML system
-file by :func:`load_system` or built in Python. Everything is checked on load;
-an error names the file, the field and what was expected. The runtime
-(:mod:`decosim.master`) never stores anything on these objects.
-
-System file layout (see ``examples/building-3.toml`` for a documented file)::
+A system file (TOML) is checked against **one typed schema** and turned into a
+:class:`SystemSpec`: frozen values with no runtime state (the runtime,
+:mod:`decosim.master`, never stores anything on them). See
+``examples/building-3.toml`` for a documented file::
 
     name = "my-building"
     [simulation]   step = 0.001, stop = 30.0, scheme = "gauss-seidel" | "jacobi",
-                   inputs = "linear" | "hold"
-    [[components]] name, type = "fmu" | "record" | "ismc", plus the type's fields
+                   inputs = "linear" | "hold", engine = "auto" | "native" | "python",
+                   coupling_check = true
+    [[components]] name, type = "fmu" | "record" | "ismc" | ..., plus the type's fields
     [[connections]] from = "a.y", to = "b.u", factor = 1.0, offset = 0.0
     [[faults]]     target = "floor1.u", kind = "step" | "stuck" | "noise", ...
     [[cases]]      name, parameters = {comp = {param = value}}, disable = [...], faults = [...]
-    [record]       signals = ["floor1.x", ...]   (default: every connected signal)
+    [record]       signals = ["floor1.x", "ctrl*.u", ...], every = 1, precision = "float64"
+    [meta]         free table for tools (family = "building", floors = [...], ...)
+
+The schema
+----------
+Every table is a frozen pydantic v2 model with ``extra="forbid"``, ``strict``
+types and no ``nan``/``inf`` (:class:`decosim.kinds._base.Table`); ranges and
+enumerations are declared once, on the fields (``step > 0``, fault ``K`` in
+[0, 1], seeds >= 0, ``scheme`` in its set, ...). Each component kind declares
+its own spec class in :mod:`decosim.kinds` (``type: Literal["ismc"]``) and the
+component list is the discriminated union of them, so a new kind never touches
+this parser. Checks that need the whole file (names that must exist, unique
+case names, a whole number of steps, a bounded result size) follow the
+per-field validation, in :func:`_cross_check`.
+
+Why pydantic and not attrs + cattrs: pydantic's discriminated unions pick a
+component's spec by its ``type`` tag (and report errors only for that kind),
+every error carries its location tuple (``('components', 3, 'ismc', 'mu')``)
+which :func:`format_errors` turns into ``components[3] (ctrl1).mu`` for people,
+and all problems of a file come back in one pass; unknown keys get a "did you
+mean" hint from our own formatting (difflib), which neither library gives.
+cattrs would need hand-written structure hooks for the tagged union and for
+the error paths.
+
+Every problem is a :class:`~decosim.errors.ConfigError` whose lines read
+``<file>: <location>: expected <what>, got <value>``.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import math
+import re
 import tomllib
+import unicodedata
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import AfterValidator, Field, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
 
 from decosim.errors import ConfigError
+from decosim.kinds import KINDS, component_union
+from decosim.kinds._base import (
+    ComponentName,
+    ComponentSpec,
+    Finite,
+    NonNegative,
+    ParamTable,
+    Positive,
+    Seed,
+    Signal,
+    Table,
+    did_you_mean,
+)
 
 __all__ = [
     "COMPONENT_TYPES",
     "FAULT_KINDS",
+    "MAX_STEPS",
+    "MAX_VALUES",
     "CaseSpec",
     "ComponentSpec",
     "ConnectionSpec",
     "FaultSpec",
+    "SystemFile",
     "SystemSpec",
+    "case_slug",
+    "format_errors",
     "load_system",
     "parse_system",
 ]
 
-COMPONENT_TYPES = ("fmu", "record", "ismc")
+COMPONENT_TYPES = tuple(KINDS)
 FAULT_KINDS = ("step", "stuck", "noise")
 SCHEMES = ("gauss-seidel", "jacobi")
+#: Largest number of communication steps of a run.
+MAX_STEPS = 10**8
+#: Largest number of recorded values (rows x signals, all cases) of a run: 8 GB as float64.
+MAX_VALUES = 10**9
 
 
-@dataclass(frozen=True)
-class ComponentSpec:
-    """One component: an FMU, a recorded signal source or a controller.
-
-    Attributes
-    ----------
-    name : str
-        Instance name (no dots).
-    type : str
-        One of :data:`COMPONENT_TYPES`.
-    options : dict
-        The type's fields as written in the file (``fmu``, ``parameters``,
-        ``record``, ``scale``, ``plant``, ``design``, ...).
-    where : str
-        ``"<file>: components[<i>] (<name>)"`` for error messages.
-    """
-
-    name: str
-    type: str
-    options: Mapping[str, Any] = field(default_factory=dict)
-    where: str = ""
-
-
+# =================================================================================
+# Runtime values (what the rest of decosim reads)
+# =================================================================================
 @dataclass(frozen=True)
 class ConnectionSpec:
     """``to = factor * from + offset`` at every communication point."""
@@ -106,7 +138,7 @@ class FaultSpec:
         value it had at ``start``; ``"noise"``: uniform noise in ``[low, high]``
         replaces the input (thesis section 2.7.3.2 uses [0, 8000]).
     start, stop : float
-        Active interval [s]; ``stop = inf`` means to the end.
+        Active interval [s]; ``stop = inf`` (in a file: ``stop`` omitted) means to the end.
     K : float
         Loss of effectiveness for ``"step"`` (0 <= K <= 1).
     low, high : float
@@ -136,6 +168,11 @@ class CaseSpec:
     faults: tuple[FaultSpec, ...] = ()
     where: str = ""
 
+    @property
+    def slug(self) -> str:
+        """File-name form of the name (:func:`case_slug`)."""
+        return case_slug(self.name)
+
 
 @dataclass(frozen=True)
 class SystemSpec:
@@ -155,16 +192,29 @@ class SystemSpec:
     engine : str
         ``"auto"`` (the compiled loop of :mod:`decosim.engine` when every unit
         and fault is supported, else Python), ``"native"`` or ``"python"``.
-    components, connections : tuple
+    components : tuple of ComponentSpec
+        Typed specs of the kinds in :mod:`decosim.kinds` (``c.name``, ``c.type``,
+        the kind's fields, ``c.where``).
+    connections : tuple of ConnectionSpec
         The structure.
     faults : tuple of FaultSpec
         Faults active in every case.
     cases : tuple of CaseSpec
         Variants; at least one (``"nominal"`` when the file has none).
     record : tuple of str or None
-        Signals to record (``inst.var``); ``None`` = every output and connected input.
+        Signals to record (``inst.var``, or fnmatch patterns such as ``"floor*.x"``,
+        matched by the master); ``None`` = every output and connected input.
+    record_every : int
+        Record every n-th communication point (``[record] every``).
+    record_precision : {"float64", "float32"}
+        Storage precision of recorded values (``[record] precision``).
+    coupling_check : bool
+        Check before running that the communication step keeps the coupling
+        stable (:mod:`decosim.coupling`); ``[simulation] coupling_check``.
     source : Path or None
         The file it was read from (relative paths resolve against its folder).
+    meta : mapping
+        Free table for tools (``family``, ``floors``, ...).
     """
 
     name: str
@@ -180,6 +230,9 @@ class SystemSpec:
     record: tuple[str, ...] | None = None
     source: Path | None = None
     meta: Mapping[str, Any] = field(default_factory=dict)
+    coupling_check: bool = True
+    record_every: int = 1
+    record_precision: str = "float64"
 
     @property
     def base_dir(self) -> Path:
@@ -199,195 +252,503 @@ class SystemSpec:
         return round(self.stop / self.step)
 
 
-# ---------------------------------------------------------------------------------
-def _req(table: Mapping[str, Any], key: str, kind: type | tuple[type, ...], where: str) -> Any:
-    if key not in table:
-        raise ConfigError(f"{where}: missing field {key!r}")
-    return _typed(table[key], kind, f"{where}.{key}")
+# =================================================================================
+# Names that become file names
+# =================================================================================
+def case_slug(name: str) -> str:
+    """The file-name form of a case (or system) name.
+
+    ASCII letters and digits are kept (lower case; accents folded), every other
+    run of characters becomes one ``-``, at most 60 characters:
+    ``"70% fault floor 1"`` -> ``"70-fault-floor-1"``, ``"stuck/noise/failure floor 1"``
+    -> ``"stuck-noise-failure-floor-1"``; ``/``, ``\\`` and ``..`` can never reach a
+    path. The parser refuses names with control characters, whose slug is empty
+    (``""``, ``".."``) or equal to another case's, so ``cases/NN-<slug>.parquet``
+    is safe and unambiguous.
+    """
+    text = unicodedata.normalize("NFKD", str(name)).encode("ascii", "ignore").decode()
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:60].strip("-")
 
 
-def _typed(value: Any, kind: type | tuple[type, ...], where: str) -> Any:
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
-        names = " or ".join(k.__name__ for k in kinds)
-        raise ConfigError(f"{where}: expected {names}, got {value!r}")
+def _safe_name(v: str) -> str:
+    if any(unicodedata.category(c) == "Cc" for c in v):  # NUL, newlines, escapes
+        raise PydanticCustomError("safe_name", "expected a name without control characters")
+    if not case_slug(v):
+        raise PydanticCustomError("safe_name", "expected a name with at least one letter or digit")
+    return v
+
+
+#: A case name: it names output files through :func:`case_slug`.
+SafeName = Annotated[str, AfterValidator(_safe_name)]
+
+
+def _system_name(v: str) -> str:
+    if "/" in v or "\\" in v:
+        raise PydanticCustomError(
+            "safe_name", "expected a name without '/' or '\\' (it names the output folder)"
+        )
+    return v
+
+
+#: The system name: the default output folder is ``runs/<name>-<time>``.
+SystemName = Annotated[SafeName, AfterValidator(_system_name)]
+
+
+def _signal_pattern(v: str) -> str:
+    parts = v.split(".")
+    if len(parts) != 2 or not all(parts) or any(p != p.strip() for p in parts):
+        raise PydanticCustomError(
+            "signal_pattern", "expected 'instance.variable' (fnmatch patterns allowed, e.g. 'floor*.x')"
+        )
+    depth = 0
+    for ch in v:  # an unclosed '[' would silently match a literal '['
+        depth = 1 if ch == "[" else (0 if ch == "]" else depth)
+    if depth:
+        raise PydanticCustomError("signal_pattern", "expected a pattern with every '[' closed by ']'")
+    return v
+
+
+#: A recorded signal ``inst.var``, or an fnmatch pattern of them.
+SignalPattern = Annotated[str, AfterValidator(_signal_pattern)]
+
+
+def _is_pattern(s: str) -> bool:
+    return any(c in s for c in "*?[")
+
+
+# =================================================================================
+# The file schema
+# =================================================================================
+class SimulationTable(Table):
+    """``[simulation]``."""
+
+    step: Positive
+    stop: Positive
+    scheme: Literal["gauss-seidel", "jacobi"] = "gauss-seidel"
+    inputs: Literal["linear", "hold"] = "linear"
+    engine: Literal["auto", "native", "python"] = "auto"
+    coupling_check: bool = True
+
+
+class RecordTable(Table):
+    """``[record]``."""
+
+    signals: Annotated[list[SignalPattern], Field(min_length=1)] | None = None
+    every: Annotated[int, Field(ge=1)] = 1
+    precision: Literal["float64", "float32"] = "float64"
+
+
+class ConnectionTable(Table):
+    """``[[connections]]``."""
+
+    src: Signal = Field(alias="from")
+    dst: Signal = Field(alias="to")
+    factor: Finite = 1.0
+    offset: Finite = 0.0
+
+
+class _FaultTable(Table):
+    target: Signal
+    start: NonNegative = 0.0
+    #: omitted: to the end of the run
+    stop: Positive | None = None
+
+    @model_validator(mode="after")
+    def _interval(self) -> _FaultTable:
+        if self.stop is not None and not self.stop > self.start:
+            raise PydanticCustomError(
+                "interval",
+                "expected a stop after start ({start} s), got {stop}",
+                {"start": self.start, "stop": self.stop, "at": "stop", "nogot": True},
+            )
+        return self
+
+
+class StepFault(_FaultTable):
+    """``kind = "step"``: loss of effectiveness ``K`` (the plant receives ``(1 - K) u``)."""
+
+    kind: Literal["step"]
+    K: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 1.0
+
+
+class StuckFault(_FaultTable):
+    """``kind = "stuck"``: the input keeps its value of ``start``."""
+
+    kind: Literal["stuck"]
+
+
+class NoiseFault(_FaultTable):
+    """``kind = "noise"``: uniform values in ``[low, high]`` replace the input."""
+
+    kind: Literal["noise"]
+    low: Finite = 0.0
+    high: Finite
+    seed: Seed = 0
+
+    @model_validator(mode="after")
+    def _range(self) -> NoiseFault:
+        if not self.high > self.low:
+            raise PydanticCustomError(
+                "interval",
+                "expected high > low ({low}), got {high}",
+                {"low": self.low, "high": self.high, "at": "high", "nogot": True},
+            )
+        return self
+
+
+FaultTable = Annotated[StepFault | StuckFault | NoiseFault, Field(discriminator="kind")]
+
+
+class CaseTable(Table):
+    """``[[cases]]``."""
+
+    name: SafeName
+    parameters: dict[ComponentName, ParamTable] = Field(default_factory=dict)
+    disable: list[ComponentName] = Field(default_factory=list)
+    faults: list[FaultTable] = Field(default_factory=list)
+
+
+class SystemFile(Table):
+    """The whole file, exactly as written (before the cross-checks)."""
+
+    name: SystemName | None = None
+    simulation: SimulationTable
+    components: Annotated[list[component_union()], Field(min_length=1)]  # type: ignore[valid-type]
+    connections: list[ConnectionTable] = Field(default_factory=list)
+    faults: list[FaultTable] = Field(default_factory=list)
+    cases: list[CaseTable] = Field(default_factory=list)
+    record: RecordTable | None = None
+    meta: dict[str, Any] = Field(default_factory=dict)
+
+
+# =================================================================================
+# Messages
+# =================================================================================
+_EXPECTED = {
+    "missing": "required field is missing",
+    "float_type": "expected a number",
+    "float_parsing": "expected a number",
+    "finite_number": "expected a finite number",
+    "int_type": "expected a whole number",
+    "int_from_float": "expected a whole number",
+    "string_type": "expected a string",
+    "bool_type": "expected true or false",
+    "list_type": "expected a list",
+    "dict_type": "expected a table",
+    "model_type": "expected a table",
+    "model_attributes_type": "expected a table",
+    "greater_than": "expected a number > {gt}",
+    "greater_than_equal": "expected a number >= {ge}",
+    "less_than": "expected a number < {lt}",
+    "less_than_equal": "expected a number <= {le}",
+    "too_short": "expected at least {min_length} item(s)",
+    "too_long": "expected at most {max_length} item(s)",
+    "string_too_short": "expected a non-empty string",
+    "literal_error": "expected {expected}",
+    "extra_forbidden": "unknown field",
+}
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, dict):
+        return "a table" if v else "an empty table"
+    text = repr(v)
+    if isinstance(v, list) and len(text) > 60:
+        return f"a list of {len(v)} items"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _where(loc: tuple[Any, ...], data: Any) -> str:
+    """``('components', 3, 'ismc', 'mu')`` -> ``components[3] (ctrl1).mu``."""
+    parts: list[str] = []
+    node, parent, skip = data, None, None
+    for el in loc:
+        if skip is not None and el == skip:
+            skip = None
+            continue
+        skip = None
+        if isinstance(el, str) and el.startswith("="):  # our own union tags
+            continue
+        if isinstance(el, int) and parts:
+            parts[-1] += f"[{el}]"
+            node = node[el] if isinstance(node, list) and 0 <= el < len(node) else None
+            if isinstance(node, dict):
+                name = node.get("name")
+                if parent in ("components", "cases") and isinstance(name, str):
+                    parts[-1] += f" ({name})" if name.isprintable() else f" ({name!r})"
+                tag = {"components": "type", "faults": "kind"}.get(str(parent))
+                if tag is not None:
+                    skip = node.get(tag)  # pydantic puts the union tag into the location
+        else:
+            parts.append(str(el))
+            parent = el
+            node = node.get(el) if isinstance(node, dict) else None
+    return ".".join(parts)
+
+
+def _line(label: str, where: str, message: str) -> str:
+    return f"{label}: {where}: {message}" if where else f"{label}: {message}"
+
+
+def format_errors(exc: ValidationError, data: Any, label: str) -> list[str]:
+    """One line per problem: ``<file>: <location>: expected <what>, got <value>``."""
+    lines: list[str] = []
+    for err in exc.errors(include_url=False):
+        loc, kind, ctx = tuple(err["loc"]), err["type"], err.get("ctx") or {}
+        where = _where(loc, data)
+        if kind == "unknown_field":
+            allowed = list(ctx["allowed"])
+            for key in ctx["unknown"]:
+                lines.append(
+                    _line(
+                        label,
+                        where,
+                        f"unknown field {key!r}{did_you_mean(key, allowed)}; "
+                        f"expected one of: {', '.join(allowed)}",
+                    )
+                )
+            continue
+        if kind in ("union_tag_invalid", "union_tag_not_found"):
+            disc = str(ctx.get("discriminator", "type")).strip("'")
+            tags = list(KINDS) if disc == "type" else list(FAULT_KINDS)
+            expected = ", ".join(repr(t) for t in tags)
+            where = f"{where}.{disc}" if where else disc
+            if kind == "union_tag_not_found":
+                lines.append(_line(label, where, f"required field is missing; expected one of {expected}"))
+            else:
+                tag = ctx.get("tag")
+                lines.append(
+                    _line(label, where, f"expected one of {expected}, got {tag!r}{did_you_mean(tag, tags)}")
+                )
+            continue
+        if "at" in ctx:
+            where = f"{where}.{ctx['at']}" if where else str(ctx["at"])
+        # our PydanticCustomErrors carry the whole "expected ..." text
+        message = _EXPECTED[kind].format(**ctx) if kind in _EXPECTED else err["msg"]
+        if kind == "literal_error":
+            choices = re.findall(r"'([^']*)'", str(ctx.get("expected", "")))
+            hint = did_you_mean(err["input"], choices) if isinstance(err["input"], str) else ""
+            message = f"{message}, got {_show(err['input'])}{hint}"
+        elif kind != "missing" and not ctx.get("nogot") and not isinstance(err["input"], dict):
+            message = f"{message}, got {_show(err['input'])}"
+        lines.append(_line(label, where, message))
+    return lines
+
+
+# =================================================================================
+# Parsing
+# =================================================================================
+def _plain(value: Any) -> Any:
+    """Tuples -> lists and mappings -> dicts (a Python-built table reads like TOML)."""
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    try:
+        import numpy as np
+
+        if isinstance(value, np.generic) and not isinstance(value, np.bool_):
+            return value.item()
+    except ImportError:  # pragma: no cover
+        pass
     return value
 
 
-def _signal(value: Any, where: str) -> str:
-    value = _typed(value, str, where)
-    parts = value.split(".")
-    if len(parts) != 2 or not all(parts):
-        raise ConfigError(f"{where}: expected 'instance.variable', got {value!r}")
-    return value
+def _fault_spec(f: StepFault | StuckFault | NoiseFault, where: str) -> FaultSpec:
+    return FaultSpec(
+        target=f.target,
+        kind=f.kind,
+        start=f.start,
+        stop=math.inf if f.stop is None else f.stop,
+        K=f.K if isinstance(f, StepFault) else 1.0,
+        low=f.low if isinstance(f, NoiseFault) else 0.0,
+        high=f.high if isinstance(f, NoiseFault) else 0.0,
+        seed=f.seed if isinstance(f, NoiseFault) else 0,
+        where=where,
+    )
 
 
-def _fault(raw: Any, where: str) -> FaultSpec:
-    raw = _typed(raw, dict, where)
-    target = _signal(_req(raw, "target", str, where), f"{where}.target")
-    kind = _req(raw, "kind", str, where)
-    if kind not in FAULT_KINDS:
-        raise ConfigError(f"{where}.kind: expected one of {FAULT_KINDS}, got {kind!r}")
-    allowed = {"target", "kind", "start", "stop", "K", "low", "high", "seed"}
-    extra = set(raw) - allowed
-    if extra:
-        raise ConfigError(f"{where}: unknown field(s) {sorted(extra)}; allowed {sorted(allowed)}")
-    start = _typed(raw.get("start", 0.0), float, f"{where}.start")
-    stop = _typed(raw.get("stop", math.inf), float, f"{where}.stop")
-    if stop <= start:
-        raise ConfigError(f"{where}: stop ({stop}) must be after start ({start})")
-    K = _typed(raw.get("K", 1.0), float, f"{where}.K")
-    if kind == "step" and not 0.0 <= K <= 1.0:
-        raise ConfigError(f"{where}.K: loss of effectiveness must be in [0, 1], got {K}")
-    low = _typed(raw.get("low", 0.0), float, f"{where}.low")
-    high = _typed(raw.get("high", 0.0), float, f"{where}.high")
-    if kind == "noise" and high <= low:
-        raise ConfigError(f"{where}: noise needs high > low, got [{low}, {high}]")
-    seed = _typed(raw.get("seed", 0), int, f"{where}.seed")
-    return FaultSpec(target, kind, start, stop, K, low, high, seed, where)
+def _cross_check(sf: SystemFile, data: Any, label: str) -> list[str]:
+    """The checks that need the whole file; one line per problem."""
+    problems: list[str] = []
+
+    def bad(where: str, message: str) -> None:
+        problems.append(_line(label, where, message))
+
+    def cwhere(i: int, c: Any) -> str:
+        return f"components[{i}] ({c.name})"
+
+    comps: dict[str, ComponentSpec] = {}
+    for i, c in enumerate(sf.components):
+        if c.name in comps:
+            first = next(j for j, d in enumerate(sf.components) if d.name == c.name)
+            bad(f"{cwhere(i, c)}.name", f"expected a unique name, got {c.name!r} (also components[{first}])")
+        comps.setdefault(c.name, c)
+    names = ", ".join(comps)
+
+    def component(where: str, name: str) -> ComponentSpec | None:
+        if name not in comps:
+            bad(where, f"expected a component ({names}), got {name!r}{did_you_mean(name, comps)}")
+            return None
+        return comps[name]
+
+    for i, c in enumerate(sf.components):
+        for fld, message in c.cross_check(comps):
+            bad(f"{cwhere(i, c)}.{fld}", message)
+
+    for i, cn in enumerate(sf.connections):
+        component(f"connections[{i}].from", cn.src.split(".", 1)[0])
+        component(f"connections[{i}].to", cn.dst.split(".", 1)[0])
+
+    st = sf.simulation
+    n = st.stop / st.step
+    if n > MAX_STEPS:
+        bad("simulation.stop", f"expected at most {MAX_STEPS:.0e} steps of {st.step:g} s, got {n:.3g} steps")
+    elif abs(n - round(n)) > 1e-9 * max(1.0, n):
+        bad(
+            "simulation.stop",
+            f"expected a whole number of steps ({st.step:g} s), got {st.stop!r} ({n:.6g} steps)",
+        )
+
+    def faults(prefix: str, items: list[Any]) -> None:
+        for j, f in enumerate(items):
+            component(f"{prefix}faults[{j}].target", f.target.split(".", 1)[0])
+            if f.start >= st.stop:
+                bad(
+                    f"{prefix}faults[{j}].start",
+                    f"expected a time before the end ({st.stop:g} s), got {f.start!r}",
+                )
+
+    faults("", sf.faults)
+    slugs: dict[str, str] = {}
+    for i, case in enumerate(sf.cases):
+        w = f"cases[{i}] ({case.name})"
+        slug = case_slug(case.name)
+        if slug in slugs:
+            bad(
+                f"{w}.name",
+                f"expected a unique case name (file name {slug!r}), got {case.name!r} "
+                f"(same as {slugs[slug]!r})",
+            )
+        slugs.setdefault(slug, case.name)
+        for comp in case.parameters:
+            c = component(f"{w}.parameters.{comp}", comp)
+            if c is not None and not c.takes_parameters:
+                bad(
+                    f"{w}.parameters.{comp}", f"expected a component with parameters, got {comp!r} ({c.type})"
+                )
+        for k, d in enumerate(case.disable):
+            component(f"{w}.disable[{k}]", d)
+            if case.disable.index(d) != k:
+                bad(f"{w}.disable[{k}]", f"expected each component once, got {d!r} twice")
+        faults(f"{w}.", case.faults)
+
+    rec = sf.record
+    if rec is not None and rec.signals is not None:
+        seen: set[str] = set()
+        for i, s in enumerate(rec.signals):
+            if s in seen:
+                bad(f"record.signals[{i}]", f"expected each signal once, got {s!r} twice")
+            seen.add(s)
+            inst = s.split(".", 1)[0]
+            if not _is_pattern(inst):
+                component(f"record.signals[{i}]", inst)
+            elif not fnmatch.filter(comps, inst):
+                bad(f"record.signals[{i}]", f"expected a pattern matching a component ({names}), got {s!r}")
+    if not problems and n <= MAX_STEPS:
+        every = rec.every if rec is not None else 1
+        n_steps = round(n)
+        if every > n_steps:
+            bad("record.every", f"expected at most the number of steps ({n_steps}), got {every}")
+        if rec is not None and rec.signals is not None:
+            n_sig = len(rec.signals)  # a pattern counts once: a lower bound, the master counts exactly
+        else:
+            n_sig = len({c.src for c in sf.connections} | {c.dst for c in sf.connections})
+        values = (n_steps // every + 1) * max(n_sig, 1) * max(len(sf.cases), 1)
+        if values > MAX_VALUES:
+            bad(
+                "simulation.stop",
+                f"expected at most {MAX_VALUES:.0e} recorded values (steps / record.every x signals x "
+                f"cases), got {values:.3g}; record fewer signals or set [record] every",
+            )
+    return problems
 
 
-def parse_system(data: Mapping[str, Any], source: Path | None = None) -> SystemSpec:
+def _parse(data: Any, source: Path | None, label: str) -> SystemSpec:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{label}: expected a table (mapping) of the system, got {type(data).__name__}")
+    raw = _plain(data)
+    try:
+        sf = SystemFile.model_validate(raw)
+    except ValidationError as exc:
+        lines = format_errors(exc, raw, label)
+        err = ConfigError("\n".join(lines))
+        err.problems = lines  # type: ignore[attr-defined]
+        raise err from None
+    lines = _cross_check(sf, raw, label)
+    if lines:
+        err = ConfigError("\n".join(lines))
+        err.problems = lines  # type: ignore[attr-defined]
+        raise err
+    comps = tuple(c.with_where(f"{label}: components[{i}] ({c.name})") for i, c in enumerate(sf.components))
+    conns = tuple(
+        ConnectionSpec(c.src, c.dst, c.factor, c.offset, f"{label}: connections[{i}]")
+        for i, c in enumerate(sf.connections)
+    )
+    faults = tuple(_fault_spec(f, f"{label}: faults[{i}]") for i, f in enumerate(sf.faults))
+    cases = []
+    for i, c in enumerate(sf.cases):
+        w = f"{label}: cases[{i}] ({c.name})"
+        cases.append(
+            CaseSpec(
+                c.name,
+                {k: dict(v) for k, v in c.parameters.items()},
+                tuple(c.disable),
+                tuple(_fault_spec(f, f"{w}.faults[{j}]") for j, f in enumerate(c.faults)),
+                w,
+            )
+        )
+    rec = sf.record
+    st = sf.simulation
+    return SystemSpec(
+        name=sf.name if sf.name is not None else (source.stem if source is not None else "system"),
+        step=st.step,
+        stop=st.stop,
+        components=comps,
+        connections=conns,
+        scheme=st.scheme,
+        inputs=st.inputs,
+        engine=st.engine,
+        faults=faults,
+        cases=tuple(cases) or (CaseSpec("nominal"),),
+        record=tuple(rec.signals) if rec is not None and rec.signals is not None else None,
+        source=source,
+        meta=sf.meta,
+        coupling_check=st.coupling_check,
+        record_every=rec.every if rec is not None else 1,
+        record_precision=rec.precision if rec is not None else "float64",
+    )
+
+
+def parse_system(data: Mapping[str, Any], source: str | Path | None = None) -> SystemSpec:
     """Check a parsed system table and build the :class:`SystemSpec`.
+
+    Parameters
+    ----------
+    data : mapping
+        The table as TOML gives it (lists may be tuples).
+    source : path, optional
+        The file it came from: names it in messages, and relative paths resolve
+        against its folder.
 
     Raises
     ------
     ConfigError
-        For any field that is missing, of the wrong type or inconsistent,
-        naming ``source`` and the field.
+        Listing every problem, one per line: file, field, what was expected.
     """
-    f = str(source) if source is not None else "<system>"
-    known = {"name", "simulation", "components", "connections", "faults", "cases", "record", "meta"}
-    extra = set(data) - known
-    if extra:
-        raise ConfigError(f"{f}: unknown top-level field(s) {sorted(extra)}; allowed {sorted(known)}")
-    name = _typed(data.get("name", source.stem if source else "system"), str, f"{f}: name")
-    sim = _typed(data.get("simulation", {}), dict, f"{f}: simulation")
-    step = _req(sim, "step", float, f"{f}: simulation")
-    if not step > 0:
-        raise ConfigError(f"{f}: simulation.step must be a positive number of seconds, got {step}")
-    stop = _req(sim, "stop", float, f"{f}: simulation")
-    if not stop > 0:
-        raise ConfigError(f"{f}: simulation.stop must be positive, got {stop}")
-    n = stop / step
-    if abs(n - round(n)) > 1e-9 * max(1.0, n):
-        raise ConfigError(
-            f"{f}: simulation.stop ({stop}) must be a whole number of steps ({step}); got {n:.6g}"
-        )
-    scheme = _typed(sim.get("scheme", "gauss-seidel"), str, f"{f}: simulation.scheme")
-    if scheme not in SCHEMES:
-        raise ConfigError(f"{f}: simulation.scheme must be one of {SCHEMES}, got {scheme!r}")
-    inputs = _typed(sim.get("inputs", "linear"), str, f"{f}: simulation.inputs")
-    if inputs not in ("linear", "hold"):
-        raise ConfigError(f"{f}: simulation.inputs must be 'linear' or 'hold', got {inputs!r}")
-    engine = _typed(sim.get("engine", "auto"), str, f"{f}: simulation.engine")
-    if engine not in ("auto", "native", "python"):
-        raise ConfigError(f"{f}: simulation.engine must be 'auto', 'native' or 'python', got {engine!r}")
-    extra = set(sim) - {"step", "stop", "scheme", "inputs", "engine"}
-    if extra:
-        raise ConfigError(
-            f"{f}: simulation: unknown field(s) {sorted(extra)}; allowed step, stop, scheme, inputs, engine"
-        )
-
-    comps: list[ComponentSpec] = []
-    seen: set[str] = set()
-    raw_comps = _typed(data.get("components", []), list, f"{f}: components")
-    if not raw_comps:
-        raise ConfigError(f"{f}: components: at least one component is needed")
-    for i, raw in enumerate(raw_comps):
-        w = f"{f}: components[{i}]"
-        raw = _typed(raw, dict, w)
-        cname = _req(raw, "name", str, w)
-        w = f"{w} ({cname})"
-        if not cname or "." in cname:
-            raise ConfigError(f"{w}.name: must be non-empty and contain no '.', got {cname!r}")
-        if cname in seen:
-            raise ConfigError(f"{w}.name: duplicate component name {cname!r}")
-        seen.add(cname)
-        ctype = _req(raw, "type", str, w)
-        if ctype not in COMPONENT_TYPES:
-            raise ConfigError(f"{w}.type: expected one of {COMPONENT_TYPES}, got {ctype!r}")
-        opts = {k: v for k, v in raw.items() if k not in ("name", "type")}
-        if ctype == "fmu":
-            _req(opts, "fmu", str, w)
-            _typed(opts.get("parameters", {}), dict, f"{w}.parameters")
-        elif ctype == "record":
-            _req(opts, "record", str, w)
-            _typed(opts.get("scale", 1.0), float, f"{w}.scale")
-        elif ctype == "ismc":
-            plant = _req(opts, "plant", str, w)
-            if plant not in {c.get("name") for c in raw_comps if isinstance(c, dict)}:
-                raise ConfigError(f"{w}.plant: no component named {plant!r}")
-        comps.append(ComponentSpec(cname, ctype, opts, w))
-
-    conns: list[ConnectionSpec] = []
-    for i, raw in enumerate(_typed(data.get("connections", []), list, f"{f}: connections")):
-        w = f"{f}: connections[{i}]"
-        raw = _typed(raw, dict, w)
-        extra = set(raw) - {"from", "to", "factor", "offset"}
-        if extra:
-            raise ConfigError(f"{w}: unknown field(s) {sorted(extra)}; allowed from, to, factor, offset")
-        src = _signal(_req(raw, "from", str, w), f"{w}.from")
-        dst = _signal(_req(raw, "to", str, w), f"{w}.to")
-        factor = _typed(raw.get("factor", 1.0), float, f"{w}.factor")
-        offset = _typed(raw.get("offset", 0.0), float, f"{w}.offset")
-        conns.append(ConnectionSpec(src, dst, factor, offset, w))
-
-    faults = tuple(
-        _fault(r, f"{f}: faults[{i}]")
-        for i, r in enumerate(_typed(data.get("faults", []), list, f"{f}: faults"))
-    )
-    cases: list[CaseSpec] = []
-    for i, raw in enumerate(_typed(data.get("cases", []), list, f"{f}: cases")):
-        w = f"{f}: cases[{i}]"
-        raw = _typed(raw, dict, w)
-        cname = _req(raw, "name", str, w)
-        w = f"{w} ({cname})"
-        extra = set(raw) - {"name", "parameters", "disable", "faults"}
-        if extra:
-            raise ConfigError(f"{w}: unknown field(s) {sorted(extra)}")
-        params = _typed(raw.get("parameters", {}), dict, f"{w}.parameters")
-        for comp, table in params.items():
-            if comp not in seen:
-                raise ConfigError(f"{w}.parameters: no component named {comp!r}")
-            _typed(table, dict, f"{w}.parameters.{comp}")
-        disable = tuple(_typed(raw.get("disable", []), list, f"{w}.disable"))
-        for d in disable:
-            if d not in seen:
-                raise ConfigError(f"{w}.disable: no component named {d!r}")
-        cfaults = tuple(
-            _fault(r, f"{w}.faults[{j}]")
-            for j, r in enumerate(_typed(raw.get("faults", []), list, f"{w}.faults"))
-        )
-        cases.append(CaseSpec(cname, params, disable, cfaults, w))
-    if len({c.name for c in cases}) != len(cases):
-        raise ConfigError(f"{f}: cases: case names must be unique")
-
-    record = None
-    if "record" in data:
-        rec = _typed(data["record"], dict, f"{f}: record")
-        record = tuple(
-            _signal(s, f"{f}: record.signals[{i}]")
-            for i, s in enumerate(_typed(rec.get("signals", []), list, f"{f}: record.signals"))
-        )
-    meta = _typed(data.get("meta", {}), dict, f"{f}: meta")
-    return SystemSpec(
-        name=name,
-        step=step,
-        stop=stop,
-        components=tuple(comps),
-        connections=tuple(conns),
-        scheme=scheme,
-        inputs=inputs,
-        engine=engine,
-        faults=faults,
-        cases=tuple(cases) or (CaseSpec("nominal"),),
-        record=record,
-        source=source,
-        meta=meta,
-    )
+    src = Path(source) if source is not None else None
+    label = str(source) if source is not None else "<system>"
+    return _parse(data, src.resolve() if src is not None else None, label)
 
 
 def load_system(path: str | Path) -> SystemSpec:
@@ -396,15 +757,24 @@ def load_system(path: str | Path) -> SystemSpec:
     Raises
     ------
     ConfigError
-        If the file is missing, is not valid TOML, or any field is wrong.
+        If the file is missing or unreadable, not UTF-8 text, not valid TOML, or
+        any field is wrong.
     """
+    if not isinstance(path, (str, Path)):
+        raise ConfigError(f"system file: expected a path, got {type(path).__name__}")
     path = Path(path)
     try:
-        text = path.read_text()
+        blob = path.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read system file ({exc.strerror})") from exc
+        raise ConfigError(f"{path}: cannot read system file ({exc.strerror or exc})") from exc
+    try:
+        text = blob.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not a text file (expected UTF-8 TOML; byte {exc.start} is {blob[exc.start]:#04x})"
+        ) from exc
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
-    return parse_system(data, path.resolve())
+    return _parse(data, path.resolve(), str(path))

@@ -1,0 +1,105 @@
+"""``type = "fmu"``: one instance of an FMI 2.0 Co-Simulation FMU.
+
+File fields: ``fmu`` (``"builtin:<Model>"``, built from ``modelica/<Model>.mo``
+and cached, or a path relative to the system file) and ``parameters`` (start
+values by variable name, applied before initialisation).
+
+Build step: resolve the FMU, read its model description, and check the
+component's ``parameters`` *and every case's overrides of them* against it
+(:func:`decosim.fmu_params.check_parameters`: name, causality, type, declared
+min/max), so a bad value in the last case is found before the first case runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+from pydantic import Field
+
+from decosim.errors import ConfigError
+from decosim.kinds._base import BuildContext, ComponentSpec, Kind, ParamTable
+
+__all__ = ["KIND", "FmuSpec", "build", "check_parameters", "resolve_fmu"]
+
+
+class FmuSpec(ComponentSpec):
+    """An FMU component.
+
+    Attributes
+    ----------
+    fmu : str
+        ``"builtin:<Model>"`` or a path to an ``.fmu`` file (relative to the system file).
+    parameters : dict
+        Start values by variable name (parameters, or state start values).
+    """
+
+    type: Literal["fmu"]
+    fmu: str = Field(min_length=1)
+    parameters: ParamTable = Field(default_factory=dict)
+    takes_parameters: ClassVar[bool] = True
+
+
+try:  # helper "fmuparams": name, causality, type and declared min/max from the model description
+    from decosim.fmu_params import check_parameters
+except ImportError:  # pragma: no cover - until decosim.fmu_params is on main
+
+    def check_parameters(model_description: Any, params: Mapping[str, object], where: str) -> None:
+        """Name, settability and type of start values (stand-in for :mod:`decosim.fmu_params`)."""
+        variables = {v.name: v for v in model_description.modelVariables}
+        for key, value in params.items():
+            var = variables.get(key)
+            if var is None:
+                names = [v.name for v in variables.values() if v.causality == "parameter"]
+                raise ConfigError(
+                    f"{where}: parameter {key!r} is not a variable of the FMU "
+                    f"(parameters: {', '.join(names)})"
+                )
+            settable = var.causality in ("parameter", "input") or var.initial in ("exact", "approx")
+            if var.variability == "constant" or not settable:
+                raise ConfigError(f"{where}.{key}: cannot be given a start value (causality {var.causality})")
+            ok = {
+                "Real": isinstance(value, (int, float)) and not isinstance(value, bool),
+                "Integer": isinstance(value, int) and not isinstance(value, bool),
+                "Boolean": isinstance(value, bool),
+            }.get(var.type, isinstance(value, str))
+            if not ok:
+                raise ConfigError(f"{where}.{key}: expected a {var.type}, got {value!r}")
+
+
+def resolve_fmu(value: str, base_dir: Path, where: str) -> Path:
+    """``builtin:<Model>`` -> the cached built FMU; otherwise a path (relative to the file)."""
+    if value.startswith("builtin:"):
+        from decosim.fmus import available_models, fmu_path
+
+        model = value.removeprefix("builtin:")
+        if model not in available_models():
+            raise ConfigError(
+                f"{where}.fmu: unknown built-in model {model!r} (known: {', '.join(available_models())})"
+            )
+        return fmu_path(model)
+    path = Path(value)
+    return path if path.is_absolute() else base_dir / path
+
+
+def build(specs: Sequence[FmuSpec], ctx: BuildContext) -> None:
+    """Create an :class:`~decosim.fmu_unit.FmuUnit` per component, checking every case's parameters."""
+    from decosim.fmu_unit import FmuUnit
+
+    system = ctx.system
+    for spec in specs:
+        path = resolve_fmu(spec.fmu, system.base_dir, spec.where)
+        unit = FmuUnit(spec.name, path, {}, spec.where)
+        md = unit.model_description
+        check_parameters(md, spec.parameters, f"{spec.where}.parameters")
+        for case in system.cases:
+            if spec.name in case.parameters:
+                check_parameters(
+                    md, case.parameters[spec.name], f"{case.where or case.name}.parameters.{spec.name}"
+                )
+        unit.set_parameters(spec.parameters)
+        ctx.units[spec.name] = unit
+
+
+KIND = Kind("fmu", FmuSpec, build, phase=0)
