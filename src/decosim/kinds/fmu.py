@@ -12,13 +12,14 @@ min/max), so a bad value in the last case is found before the first case runs.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import ClassVar, Literal
 
 from pydantic import Field
 
 from decosim.errors import ConfigError
+from decosim.fmu_params import check_parameters
 from decosim.kinds._base import BuildContext, ComponentSpec, Kind, ParamTable
 
 __all__ = ["KIND", "FmuSpec", "build", "check_parameters", "resolve_fmu"]
@@ -39,33 +40,6 @@ class FmuSpec(ComponentSpec):
     fmu: str = Field(min_length=1)
     parameters: ParamTable = Field(default_factory=dict)
     takes_parameters: ClassVar[bool] = True
-
-
-try:  # helper "fmuparams": name, causality, type and declared min/max from the model description
-    from decosim.fmu_params import check_parameters
-except ImportError:  # pragma: no cover - until decosim.fmu_params is on main
-
-    def check_parameters(model_description: Any, params: Mapping[str, object], where: str) -> None:
-        """Name, settability and type of start values (stand-in for :mod:`decosim.fmu_params`)."""
-        variables = {v.name: v for v in model_description.modelVariables}
-        for key, value in params.items():
-            var = variables.get(key)
-            if var is None:
-                names = [v.name for v in variables.values() if v.causality == "parameter"]
-                raise ConfigError(
-                    f"{where}: parameter {key!r} is not a variable of the FMU "
-                    f"(parameters: {', '.join(names)})"
-                )
-            settable = var.causality in ("parameter", "input") or var.initial in ("exact", "approx")
-            if var.variability == "constant" or not settable:
-                raise ConfigError(f"{where}.{key}: cannot be given a start value (causality {var.causality})")
-            ok = {
-                "Real": isinstance(value, (int, float)) and not isinstance(value, bool),
-                "Integer": isinstance(value, int) and not isinstance(value, bool),
-                "Boolean": isinstance(value, bool),
-            }.get(var.type, isinstance(value, str))
-            if not ok:
-                raise ConfigError(f"{where}.{key}: expected a {var.type}, got {value!r}")
 
 
 def resolve_fmu(value: str, base_dir: Path, where: str) -> Path:
@@ -91,14 +65,14 @@ def build(specs: Sequence[FmuSpec], ctx: BuildContext) -> None:
     for spec in specs:
         path = resolve_fmu(spec.fmu, system.base_dir, spec.where)
         unit = FmuUnit(spec.name, path, {}, spec.where)
-        md = unit.model_description
-        check_parameters(md, spec.parameters, f"{spec.where}.parameters")
+        unit.set_parameters(spec.parameters, f"{spec.where}.parameters")  # check_parameters
         for case in system.cases:
             if spec.name in case.parameters:
                 check_parameters(
-                    md, case.parameters[spec.name], f"{case.where or case.name}.parameters.{spec.name}"
+                    unit.model_description,
+                    case.parameters[spec.name],
+                    f"{case.where or case.name}.parameters.{spec.name}",
                 )
-        unit.set_parameters(spec.parameters)
         ctx.units[spec.name] = unit
 
 
