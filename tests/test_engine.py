@@ -34,7 +34,7 @@ def native_calls(monkeypatch):
     real = native.run
 
     def spy(**kw):
-        calls.append(kw["case"].name)
+        calls.append(kw["plan"].case.name)
         return real(**kw)
 
     monkeypatch.setattr(native, "run", spy)

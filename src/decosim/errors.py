@@ -5,11 +5,14 @@ from __future__ import annotations
 __all__ = [
     "AlgebraicLoopError",
     "ConfigError",
+    "CouplingError",
     "DecosimError",
+    "DivergenceError",
     "FmuBuildError",
     "FmuError",
     "LmiInfeasibleError",
     "RecordError",
+    "RunInterrupted",
     "SimulationError",
 ]
 
@@ -27,6 +30,19 @@ class ConfigError(DecosimError, ValueError):
 
 class AlgebraicLoopError(ConfigError):
     """Direct-feedthrough signals form a cycle; the message lists the cycle."""
+
+
+class CouplingError(ConfigError):
+    """The communication step makes a stable system's co-simulation unstable.
+
+    Raised by :func:`decosim.coupling.check_coupling`; the message names the case,
+    the spectral radii and the largest safe step, and ``report`` holds the
+    :class:`~decosim.coupling.CouplingReport`.
+    """
+
+    def __init__(self, message: str, report: object | None = None) -> None:
+        super().__init__(message)
+        self.report = report
 
 
 class FmuError(DecosimError):
@@ -47,6 +63,26 @@ class SimulationError(DecosimError):
     def __init__(self, message: str, partial: object | None = None) -> None:
         super().__init__(message)
         self.partial = partial
+
+
+class DivergenceError(SimulationError):
+    """A signal became non-finite; the message names the case, signal, time and step.
+
+    ``partial`` holds the rows up to the last finite communication point (or None
+    when a custom recorder received them), ``signal``, ``time`` and ``step`` say where.
+    """
+
+    def __init__(
+        self, message: str, partial: object | None = None, signal: str = "", time: float = 0.0, step: int = 0
+    ) -> None:
+        super().__init__(message, partial)
+        self.signal = signal
+        self.time = time
+        self.step = step
+
+
+class RunInterrupted(SimulationError):
+    """``stop_requested()`` returned True; ``partial`` holds the rows recorded so far."""
 
 
 class LmiInfeasibleError(DecosimError):

@@ -1,13 +1,26 @@
 """The master algorithm: steps units on an exact time grid and moves the signals.
 
+A run is two phases. :meth:`Master.plan` checks everything about a case that can
+be checked without stepping (the graph for the case's disabled units, recorded
+signals and glob patterns, fault targets, parameter names and types, the time
+grid and the decimation) and freezes the result in a :class:`RunPlan`: one
+:class:`UnitPlan` per enabled unit (its buffer slices, sources, factors, faults,
+interpolation flags), the resolution visits, the step order and the record
+index. An executor then runs the plan: :func:`run_python` (this module, the
+reference) or :func:`decosim.engine.native.run` (the same loop in C). Both read
+only the plan's named fields.
+
 Each communication step ``k`` (time ``t_k = t0 + k*h``, integer ``k``, no drift):
 
 1. *Resolve* the signals at ``t_k``: visit units in the order of
-   :attr:`~decosim.graph.Graph.visits` (topological over direct feedthrough);
-   a visit gathers the unit's connected inputs from the value buffer (with the
+   :attr:`RunPlan.visits` (topological over direct feedthrough); a visit
+   gathers the unit's connected inputs from the value buffer (with the
    connection's factor/offset and any fault manipulator), sets them and reads
-   the outputs back into the buffer.
-2. *Record* the selected signals (one row per communication point).
+   the outputs back into the buffer. The whole buffer is then checked for
+   non-finite values (:class:`~decosim.errors.DivergenceError`).
+2. *Record* the selected signals at every ``every``-th point (``k % every == 0``;
+   ``every`` must divide the number of steps, so the last point is recorded and
+   the rows form a uniform grid of spacing ``every * h``).
 3. *Step* every unit from ``t_k`` to ``t_k + h``: all with the inputs of ``t_k``
    (``"jacobi"``), or one after another (sources first, then in resolution
    order), each plant seeing the outputs already advanced by the ones before it
@@ -25,30 +38,269 @@ the coupling second order in ``h`` (with ``"hold"``, zero-order hold, the
 coupling error is first order: delaying a stiff storey spring by ``h`` acts
 like a damper ``k h``).
 
-A failure part-way raises :class:`~decosim.errors.SimulationError` whose
-``partial`` is the :class:`~decosim.results.RunResult` up to the last completed
-step, so a caller can write what was computed.
+Recording. Rows go to a :class:`~decosim.recording.Recorder` in consecutive
+blocks of :attr:`RecordPlan.block_rows` rows (about 0.5 % of the run, at most
+4096, at least 1); the executor holds one block, so memory does not grow with
+the run. At every block boundary the progress hook is called and
+``stop_requested()`` is asked (:class:`~decosim.errors.RunInterrupted`).
+
+A failure part-way raises :class:`~decosim.errors.SimulationError` (or a
+subclass) whose ``partial`` is the :class:`~decosim.results.RunResult` of the
+rows recorded so far (``None`` with a custom recorder: it already has them).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import fnmatch
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
-from decosim.errors import ConfigError, SimulationError
-from decosim.faults import Manipulator, make_manipulator
+from decosim.errors import ConfigError, DivergenceError, RunInterrupted, SimulationError
+from decosim.faults import make_manipulator
 from decosim.graph import Graph, build_graph
+from decosim.recording import MemoryRecorder, Recorder
 from decosim.results import RunResult
 from decosim.system import CaseSpec, ConnectionSpec, FaultSpec
 from decosim.units import Unit
 
-__all__ = ["Master", "ProgressHook"]
+__all__ = [
+    "BLOCK_ROWS_MAX",
+    "FaultPlan",
+    "Interpolation",
+    "Master",
+    "ProgressHook",
+    "RecordPlan",
+    "RunPlan",
+    "StopHook",
+    "UnitPlan",
+    "Visit",
+    "block_rows",
+    "run_python",
+]
 
-#: ``hook(steps_done, steps_total)``, called about 200 times per run.
+#: ``hook(steps_done, steps_total)``, called at every record block boundary (~200 times per run).
 ProgressHook = Callable[[int, int], None]
+#: ``stop_requested() -> bool``, asked at every record block boundary.
+StopHook = Callable[[], bool]
+
+#: Largest record block [rows].
+BLOCK_ROWS_MAX = 4096
 
 
+def block_rows(n_rows: int) -> int:
+    """Rows per record block: about 0.5 % of ``n_rows``, at most 4096, at least 1."""
+    return max(1, min(BLOCK_ROWS_MAX, n_rows // 200))
+
+
+def _frozen(a: np.ndarray | None) -> np.ndarray | None:
+    if a is None:
+        return None
+    a = np.array(a)  # own copy
+    a.setflags(write=False)
+    return a
+
+
+# --------------------------------------------------------------------------- the plan
+@dataclass(frozen=True)
+class FaultPlan:
+    """One fault acting on one connected input.
+
+    Attributes
+    ----------
+    spec : FaultSpec
+        The fault (kind, window, K, noise interval and seed).
+    slot : int
+        Buffer index of the input it manipulates.
+    unit : int
+        Index (in :attr:`RunPlan.units`) of the unit whose input it is.
+    """
+
+    spec: FaultSpec
+    slot: int
+    unit: int
+
+
+@dataclass(frozen=True)
+class Interpolation:
+    """How an interpolating unit's input derivatives are formed (``inputs="linear"``).
+
+    Attributes
+    ----------
+    continuous : ndarray of bool
+        Per bound input: the source is a continuous signal (an enabled plant or
+        record, not manipulated by a fault), so a slope is taken; else 0.
+    fresh : ndarray of bool
+        Per bound input: the source was stepped before this unit (Gauss-Seidel),
+        so the slope interpolates ``t_k … t_k+1``; else it extrapolates from
+        ``t_k-1`` and ``t_k``.
+    scale : ndarray
+        ``factor * continuous / h``: multiplies the source difference.
+    """
+
+    continuous: np.ndarray
+    fresh: np.ndarray
+    scale: np.ndarray
+
+
+@dataclass(frozen=True)
+class UnitPlan:
+    """Everything the executors need about one enabled unit.
+
+    Attributes
+    ----------
+    index : int
+        Position in :attr:`RunPlan.units` (system order of the enabled units).
+    name : str
+        Instance name.
+    unit : Unit
+        The runtime unit.
+    bound : tuple of str
+        Connected inputs, in buffer order (what :meth:`Unit.bind` receives).
+    inputs, outputs : slice
+        Where the connected inputs and the outputs live in the value buffer.
+    sources : ndarray of int
+        Buffer index of the source of every connected input.
+    factor, offset : ndarray or None
+        Connection transformation per input (None when identity).
+    faults : tuple of int
+        Indices into :attr:`RunPlan.faults` acting on this unit's inputs, applied in order.
+    feedthrough : bool
+        The unit has direct feedthrough and connected inputs: its inputs are set
+        while resolving, not before the step.
+    continuous : bool
+        ``unit.continuous_outputs``.
+    interpolation : Interpolation or None
+        Input derivatives to set before each step; None: inputs held.
+    """
+
+    index: int
+    name: str
+    unit: Unit
+    bound: tuple[str, ...]
+    inputs: slice
+    outputs: slice
+    sources: np.ndarray
+    factor: np.ndarray | None
+    offset: np.ndarray | None
+    faults: tuple[int, ...]
+    feedthrough: bool
+    continuous: bool
+    interpolation: Interpolation | None
+
+
+@dataclass(frozen=True)
+class Visit:
+    """One visit of the resolution at a communication point.
+
+    Attributes
+    ----------
+    unit : int
+        Index into :attr:`RunPlan.units`.
+    sets_inputs : bool
+        Gather and set the unit's inputs before reading its outputs.
+    """
+
+    unit: int
+    sets_inputs: bool
+
+
+@dataclass(frozen=True)
+class RecordPlan:
+    """What is recorded and how it is handed to the recorder.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Column names (glob patterns already expanded).
+    index : ndarray of int
+        Buffer index per column; -1 where the signal does not exist in this
+        case (an input of a disabled unit): NaN.
+    every : int
+        Record every ``every``-th communication point (``k % every == 0``).
+    n_rows : int
+        ``n_steps // every + 1``.
+    block_rows : int
+        Rows per block handed to the recorder (:func:`block_rows`).
+    """
+
+    names: tuple[str, ...]
+    index: np.ndarray
+    every: int
+    n_rows: int
+    block_rows: int
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """One case, checked and laid out; the executors only read it.
+
+    Attributes
+    ----------
+    case : CaseSpec
+        The case (name, parameters, disabled units, its own faults).
+    t0, stop, step : float
+        Start, end and communication step [s].
+    n_steps : int
+        Communication steps.
+    jacobi : bool
+        Scheme: True for Jacobi, False for Gauss-Seidel.
+    inputs : str
+        ``"linear"`` or ``"hold"``.
+    graph : Graph
+        The wiring for the case's enabled units.
+    size : int
+        Value-buffer length.
+    units : tuple of UnitPlan
+        Enabled units in system order.
+    visits : tuple of Visit
+        Resolution order at a communication point.
+    held : tuple of int
+        Units without feedthrough whose inputs are gathered at ``t_k`` after the visits.
+    step_order : tuple of int
+        Order of ``do_step`` (Jacobi: system order; Gauss-Seidel: sources, then resolution order).
+    faults : tuple of FaultPlan
+        All faults of the run (system-wide then the case's).
+    parameters : mapping
+        Start values per parameterised unit (configured values with the case's on top).
+    record : RecordPlan
+        Columns, decimation and blocks.
+    """
+
+    case: CaseSpec
+    t0: float
+    stop: float
+    step: float
+    n_steps: int
+    jacobi: bool
+    inputs: str
+    graph: Graph
+    size: int
+    units: tuple[UnitPlan, ...]
+    visits: tuple[Visit, ...]
+    held: tuple[int, ...]
+    step_order: tuple[int, ...]
+    faults: tuple[FaultPlan, ...]
+    parameters: Mapping[str, Mapping[str, Any]]
+    record: RecordPlan
+
+    @property
+    def row_dt(self) -> float:
+        """Spacing of the recorded rows [s]."""
+        return self.record.every * self.step
+
+    def slot_name(self, slot: int) -> str:
+        """The signal ``inst.var`` stored at buffer index ``slot``."""
+        for name, s in self.graph.slots.items():
+            if s == slot:
+                return name
+        return f"<slot {slot}>"
+
+
+# --------------------------------------------------------------------------- master
 class Master:
     """Co-simulation master over a fixed set of units and connections.
 
@@ -57,14 +309,15 @@ class Master:
     units : sequence of Unit
         FMUs and Python units, in system order.
     connections : sequence of ConnectionSpec
-        The wiring (checked on every :meth:`run` for the case's enabled units).
+        The wiring (checked again for each case's enabled units).
     step : float
         Communication step [s].
     scheme : {"gauss-seidel", "jacobi"}
         Stepping order.
     record : sequence of str, optional
-        Signals to record (``inst.var``; outputs or connected inputs). Default:
-        every output and connected input.
+        Signals to record (``inst.var``, outputs or connected inputs, or
+        :mod:`fnmatch` patterns such as ``"floor*.x"``). Default: every output
+        and connected input.
     inputs : {"linear", "hold"}
         Input interpolation of interpolating FMUs, or zero-order hold.
     engine : {"auto", "python", "native"}
@@ -83,8 +336,8 @@ class Master:
         inputs: str = "linear",
         engine: str = "auto",
     ) -> None:
-        if not step > 0:
-            raise ConfigError(f"step must be positive, got {step}")
+        if not (isinstance(step, (int, float)) and np.isfinite(step) and step > 0):
+            raise ConfigError(f"step must be a positive finite number, got {step!r}")
         if scheme not in ("gauss-seidel", "jacobi"):
             raise ConfigError(f"scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
         self.units = tuple(units)
@@ -97,28 +350,222 @@ class Master:
         if engine not in ("auto", "python", "native"):
             raise ConfigError(f"engine must be 'auto', 'python' or 'native', got {engine!r}")
         self.engine = engine
-        self.record = None if record is None else tuple(record)
         # check the full wiring once, with every unit enabled
         self.graph = build_graph(self.units, self.connections)
+        self.record = None if record is None else tuple(record)
+        self._record_names = self._expand_record(self.record)
         # start values as configured; a case's parameters apply on top, per run
         self._base_parameters = {
             u.name: dict(getattr(u, "parameters", {})) for u in self.units if hasattr(u, "set_parameters")
         }
 
-    def _record_index(self, graph: Graph) -> tuple[list[str], np.ndarray]:
-        if self.record is None:
-            names = list(self.graph.slots)  # the same columns in every case (NaN where disabled)
-        else:
-            names = list(self.record)
-            missing = [n for n in names if n not in self.graph.slots]
-            if missing:
-                raise ConfigError(
-                    f"record: {missing} are neither outputs nor connected inputs "
-                    f"(known: {', '.join(list(self.graph.slots)[:20])} ...)"
-                )
-        idx = [graph.slots.get(n, -1) for n in names]
-        return names, np.array(idx, dtype=np.intp)
+    # -- checks ------------------------------------------------------------------
+    def _expand_record(self, record: tuple[str, ...] | None) -> tuple[str, ...]:
+        """Record names with glob patterns expanded against every signal (slot order)."""
+        slots = list(self.graph.slots)
+        if record is None:
+            return tuple(slots)  # the same columns in every case (NaN where disabled)
+        names: list[str] = []
+        missing: list[str] = []
+        for entry in record:
+            if not isinstance(entry, str):
+                raise ConfigError(f"record: expected signal names or patterns, got {entry!r}")
+            if any(ch in entry for ch in "*?["):
+                hits = [s for s in slots if fnmatch.fnmatchcase(s, entry)]
+                if not hits:
+                    raise ConfigError(
+                        f"record: pattern {entry!r} matches no signal (signals: {', '.join(slots[:20])} ...)"
+                    )
+                names.extend(hits)
+            elif entry in self.graph.slots:
+                names.append(entry)
+            else:
+                missing.append(entry)
+        if missing:
+            raise ConfigError(
+                f"record: {missing} are neither outputs nor connected inputs "
+                f"(known: {', '.join(slots[:20])} ...)"
+            )
+        return tuple(dict.fromkeys(names))
 
+    def _case_parameters(self, case: CaseSpec) -> dict[str, dict[str, Any]]:
+        """Configured start values with the case's on top, checked by each unit (units left as found)."""
+        unknown = set(case.parameters) - set(self._base_parameters)
+        if unknown:
+            raise ConfigError(f"{case.where or case.name}: parameters for {sorted(unknown)}, which take none")
+        out: dict[str, dict[str, Any]] = {}
+        for u in self.units:
+            if u.name not in self._base_parameters:
+                continue
+            saved = u.parameters  # type: ignore[attr-defined]
+            try:
+                u.parameters = dict(self._base_parameters[u.name])  # type: ignore[attr-defined]
+                u.set_parameters(case.parameters.get(u.name, {}))  # type: ignore[attr-defined]
+                out[u.name] = dict(u.parameters)  # type: ignore[attr-defined]
+            finally:
+                u.parameters = saved  # type: ignore[attr-defined]
+        return out
+
+    def plan(
+        self,
+        stop: float,
+        case: CaseSpec | None = None,
+        faults: Sequence[FaultSpec] = (),
+        t0: float = 0.0,
+        every: int = 1,
+    ) -> RunPlan:
+        """Check a case and lay it out for the executors (no unit is stepped or changed).
+
+        Parameters
+        ----------
+        stop : float
+            End time; a whole number of steps after ``t0``.
+        case : CaseSpec, optional
+            Parameter overrides, disabled components and faults of this run.
+        faults : sequence of FaultSpec
+            Extra faults (e.g. the system-wide ones), applied before the case's.
+        t0 : float
+            Start time.
+        every : int
+            Record every ``every``-th communication point; must divide the number of steps.
+
+        Raises
+        ------
+        ConfigError
+            Naming what is wrong (stop time, record every, unknown or disabled
+            component, parameter, fault target).
+        """
+        h = self.step
+        for name, val in (("stop", stop), ("t0", t0)):
+            if isinstance(val, bool) or not isinstance(val, (int, float)) or not np.isfinite(val):
+                raise ConfigError(f"{name} must be a finite number, got {val!r}")
+        n_steps = round((stop - t0) / h)
+        if n_steps < 1 or abs(n_steps * h - (stop - t0)) > 1e-9 * max(1.0, abs(stop)):
+            raise ConfigError(f"stop time {stop} is not a whole number of steps {h} after {t0}")
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ConfigError(f"record every must be a positive whole number, got {every!r}")
+        every = int(every)
+        if n_steps % every:
+            raise ConfigError(
+                f"record every = {every} does not divide the {n_steps} steps of the run "
+                "(the recorded rows must include the last point)"
+            )
+        case = case or CaseSpec("nominal")
+        if not isinstance(case, CaseSpec):
+            raise ConfigError(f"case must be a CaseSpec, got {type(case).__name__}")
+        parameters = self._case_parameters(case)
+        known = {u.name for u in self.units}
+        bad = [d for d in case.disable if d not in known]
+        if bad:
+            raise ConfigError(
+                f"{case.where or case.name}.disable: unknown component(s) {bad} "
+                f"(components: {', '.join(sorted(known))})"
+            )
+        graph = build_graph(self.units, self.connections, case.disable)
+        index = {u.name: i for i, u in enumerate(graph.units)}
+        # -- faults
+        fault_plans: list[FaultPlan] = []
+        for f in (*faults, *case.faults):
+            inst = f.target.split(".")[0]
+            if f.target not in graph.slots or inst not in graph.in_slices:
+                raise ConfigError(
+                    f"{f.where or case.name}.target: {f.target} is not a connected input "
+                    "of an enabled component"
+                )
+            slot = graph.slots[f.target]
+            if slot < graph.in_slices[inst].start:
+                raise ConfigError(
+                    f"{f.where or case.name}.target: {f.target} is an output; faults act on inputs"
+                )
+            fault_plans.append(FaultPlan(f, slot, index[inst]))
+        # -- orders
+        jacobi = self.scheme == "jacobi"
+        first = list(dict.fromkeys(graph.visits))
+        # Gauss-Seidel: sources (no connected inputs) first, then in resolution order
+        first = [n for n in first if not graph.bound[n]] + [n for n in first if graph.bound[n]]
+        step_names = [u.name for u in graph.units] if jacobi else first
+        stepped_before = {name: set() if jacobi else set(step_names[:i]) for i, name in enumerate(step_names)}
+        src_unit = np.empty(graph.size, dtype=object)
+        for u in self.units:
+            src_unit[graph.out_slices[u.name]] = u.name
+        by_name = {u.name: u for u in self.units}
+        uplans = []
+        for i, u in enumerate(graph.units):
+            src = graph.src_index[u.name]
+            isl = graph.in_slices[u.name]
+            mine = tuple(j for j, fp in enumerate(fault_plans) if fp.unit == i)
+            manipulated = {fault_plans[j].slot for j in mine}
+            interp = None
+            if self.inputs == "linear" and u.interpolates_inputs and len(src):
+                cont = np.array(
+                    [
+                        by_name[src_unit[j]].continuous_outputs
+                        and src_unit[j] not in case.disable
+                        and (isl.start + k_) not in manipulated
+                        for k_, j in enumerate(src)
+                    ],
+                    dtype=bool,
+                )
+                fresh = np.array([src_unit[j] in stepped_before.get(u.name, ()) for j in src], dtype=bool)
+                fac = graph.factor[u.name]
+                scale = (fac if fac is not None else np.ones(len(src))) * cont / h
+                interp = Interpolation(_frozen(cont), _frozen(fresh), _frozen(scale))  # type: ignore[arg-type]
+            uplans.append(
+                UnitPlan(
+                    index=i,
+                    name=u.name,
+                    unit=u,
+                    bound=tuple(graph.bound[u.name]),
+                    inputs=isl,
+                    outputs=graph.out_slices[u.name],
+                    sources=_frozen(src),  # type: ignore[arg-type]
+                    factor=_frozen(graph.factor[u.name]),
+                    offset=_frozen(graph.offset[u.name]),
+                    faults=mine,
+                    feedthrough=bool(u.has_feedthrough and len(graph.bound[u.name]) > 0),
+                    continuous=bool(u.continuous_outputs),
+                    interpolation=interp,
+                )
+            )
+        visits = tuple(Visit(index[n], bool(s)) for n, s in zip(graph.visits, graph.visit_sets, strict=True))
+        held = tuple(p.index for p in uplans if not p.feedthrough)
+        # -- record
+        names = self._record_names
+        rec_idx = np.array([graph.slots.get(n, -1) for n in names], dtype=np.intp)
+        n_rows = n_steps // every + 1
+        record = RecordPlan(tuple(names), _frozen(rec_idx), every, n_rows, block_rows(n_rows))  # type: ignore[arg-type]
+        return RunPlan(
+            case=case,
+            t0=float(t0),
+            stop=float(stop),
+            step=h,
+            n_steps=n_steps,
+            jacobi=jacobi,
+            inputs=self.inputs,
+            graph=graph,
+            size=graph.size,
+            units=tuple(uplans),
+            visits=visits,
+            held=held,
+            step_order=tuple(index[n] for n in step_names),
+            faults=tuple(fault_plans),
+            parameters=MappingProxyType({k: MappingProxyType(v) for k, v in parameters.items()}),
+            record=record,
+        )
+
+    def check_case(
+        self, stop: float, case: CaseSpec | None = None, faults: Sequence[FaultSpec] = (), every: int = 1
+    ) -> None:
+        """Every check :meth:`run` does before its first step, without stepping (contract 3).
+
+        Raises
+        ------
+        ConfigError
+            As :meth:`plan`.
+        """
+        self.plan(stop, case, faults, every=every)
+
+    # -- running -----------------------------------------------------------------
     def run(
         self,
         stop: float,
@@ -126,7 +573,10 @@ class Master:
         faults: Sequence[FaultSpec] = (),
         t0: float = 0.0,
         progress: ProgressHook | None = None,
-    ) -> RunResult:
+        recorder: Recorder | None = None,
+        stop_requested: StopHook | None = None,
+        every: int = 1,
+    ) -> RunResult | None:
         """Simulate from ``t0`` to ``stop``.
 
         Parameters
@@ -137,196 +587,51 @@ class Master:
             Parameter overrides, disabled components and faults of this run.
         faults : sequence of FaultSpec
             Extra faults (e.g. the system-wide ones).
+        t0 : float
+            Start time.
         progress : callable, optional
-            ``progress(done, total)``.
+            ``progress(done, total)`` at every record block boundary.
+        recorder : Recorder, optional
+            Receives the rows in blocks; default a :class:`MemoryRecorder`
+            whose :class:`RunResult` is returned.
+        stop_requested : callable, optional
+            Asked at every block boundary; True ends the run with :class:`RunInterrupted`.
+        every : int
+            Record every ``every``-th communication point.
+
+        Returns
+        -------
+        RunResult or None
+            The recorded case (``recorder=None``), else None.
 
         Raises
         ------
+        ConfigError
+            Before the first step (see :meth:`plan`).
         SimulationError
-            If a unit fails; ``partial`` holds the recorded rows so far.
+            If a unit fails; ``partial`` holds the recorded rows so far
+            (None with a custom recorder). Subclasses: :class:`DivergenceError`
+            (a non-finite value), :class:`RunInterrupted`.
         """
-        h = self.step
-        n_steps = round((stop - t0) / h)
-        if n_steps < 1 or abs(n_steps * h - (stop - t0)) > 1e-9 * max(1.0, abs(stop)):
-            raise ConfigError(f"stop time {stop} is not a whole number of steps {h} after {t0}")
-        case = case or CaseSpec("nominal")
-        unknown = set(case.parameters) - set(self._base_parameters)
-        if unknown:
-            raise ConfigError(f"{case.where or case.name}: parameters for {sorted(unknown)}, which take none")
-        for u in self.units:
-            if u.name in self._base_parameters:
-                u.parameters = dict(self._base_parameters[u.name])  # type: ignore[attr-defined]
-                u.set_parameters(case.parameters.get(u.name, {}))  # type: ignore[attr-defined]
-        graph = build_graph(self.units, self.connections, case.disable)
-        names, rec_idx = self._record_index(graph)
-        all_faults = tuple(faults) + tuple(case.faults)
-        manips: dict[str, list[tuple[int, Manipulator]]] = {}
-        for f in all_faults:
-            if f.target not in graph.slots or f.target.split(".")[0] not in graph.in_slices:
-                raise ConfigError(
-                    f"{f.where}.target: {f.target} is not a connected input of an enabled component"
-                )
-            slot = graph.slots[f.target]
-            if slot < graph.in_slices[f.target.split(".")[0]].start:
-                raise ConfigError(f"{f.where}.target: {f.target} is an output; faults act on inputs")
-            manips.setdefault(f.target.split(".")[0], []).append((slot, make_manipulator(f)))
-
-        buf = np.zeros(graph.size)
-        rec = np.full((n_steps + 1, len(names)), np.nan)
-        rec_ok = rec_idx >= 0
-        all_rec = bool(rec_ok.all())
-        rec_src = rec_idx[rec_ok]
-        jacobi = self.scheme == "jacobi"
-        first = list(dict.fromkeys(graph.visits))
-        # Gauss-Seidel: sources (no connected inputs) first, then in resolution order
-        first = [n for n in first if not graph.bound[n]] + [n for n in first if graph.bound[n]]
-        step_names = [u.name for u in graph.units] if jacobi else first
-        stepped_before: dict[str, set[str]] = {}
-        for i, name in enumerate(step_names):
-            stepped_before[name] = set() if jacobi else set(step_names[:i])
-        src_unit = np.empty(graph.size, dtype=object)
-        for u in self.units:
-            src_unit[graph.out_slices[u.name]] = u.name
-        units_by_name = {u.name: u for u in self.units}
-        plans = {}
-        for u in graph.units:
-            src = graph.src_index[u.name]
-            manipulated = {slot for slot, _ in manips.get(u.name, ())}
-            isl = graph.in_slices[u.name]
-            interp = None
-            if self.inputs == "linear" and u.interpolates_inputs and len(src):
-                cont = np.array(
-                    [
-                        units_by_name[src_unit[j]].continuous_outputs
-                        and src_unit[j] not in case.disable
-                        and (isl.start + k_) not in manipulated
-                        for k_, j in enumerate(src)
-                    ]
-                )
-                new = np.array([src_unit[j] in stepped_before.get(u.name, ()) for j in src])
-                fac = graph.factor[u.name]
-                scale = (fac if fac is not None else np.ones(len(src))) * cont / h
-                interp = (scale, new)
-            plans[u.name] = (
-                u,
-                isl,
-                src,
-                graph.factor[u.name],
-                graph.offset[u.name],
-                graph.out_slices[u.name],
-                manips.get(u.name, ()),
-                u.has_feedthrough and len(graph.bound[u.name]) > 0,
-                interp,
-            )
-        visits = [(plans[name], sets) for name, sets in zip(graph.visits, graph.visit_sets, strict=True)]
-        held = [p for p in plans.values() if not p[7]]
-        step_order = [plans[name] for name in step_names]
-        b_k = np.zeros(graph.size)  # buffer at t_k (after resolution)
-        b_prev = np.zeros(graph.size)  # buffer at t_k-1
+        plan = self.plan(stop, case, faults, t0, every)
+        own = recorder is None
+        rec: Recorder = MemoryRecorder() if recorder is None else recorder
+        executor: Callable[..., None] = run_python
         if self.engine != "python":  # the same loop in C when every unit and fault has a native form
             from decosim.engine import native
 
-            why = native.unsupported(graph, manips, h, t0, stop)
+            why = native.unsupported(plan)
             if why is None:
-                return native.run(
-                    graph=graph, visits=visits, held=held, step_order=step_order, manips=manips,
-                    names=names, rec=rec, rec_idx=rec_idx, buf=buf, case=case, t0=t0, stop=stop,
-                    h=h, n_steps=n_steps, jacobi=jacobi, progress=progress,
-                )  # fmt: skip
-            if self.engine == "native":
-                raise ConfigError(f"engine 'native' cannot run case {case.name!r}: {why}")
-
-        def gather(plan, t: float, source: np.ndarray) -> None:
-            _, isl, src, fac, ofs, _, mans, _, _ = plan
-            vals = source[src]
-            if fac is not None:
-                vals = vals * fac
-            if ofs is not None:
-                vals = vals + ofs
-            buf[isl] = vals
-            for slot, m in mans:
-                buf[slot] = m(t, buf[slot])
-
-        def slopes(plan, k: int) -> np.ndarray:
-            scale, new = plan[8]
-            src = plan[2]
-            ahead = np.where(new, buf[src], b_k[src])
-            behind = np.where(new, b_k[src], b_prev[src] if k > 0 else b_k[src])
-            return (ahead - behind) * scale
-
-        k = 0
-        t = t0
-        chunk = max(1, n_steps // 200)
+                executor = native.run
+            elif self.engine == "native":
+                raise ConfigError(f"engine 'native' cannot run case {plan.case.name!r}: {why}")
         try:
-            for u in graph.units:
-                u.bind(graph.bound[u.name])
-                u.initialize(t0, stop)
-            for _, m in (x for lst in manips.values() for x in lst):
-                m.reset()
-            while True:
-                t = t0 + k * h
-                # 1. resolve signals at t_k
-                for plan, sets in visits:
-                    u, isl, _, _, _, osl, _, _, _ = plan
-                    if sets:
-                        gather(plan, t, buf)
-                        u.set_inputs(buf[isl])
-                    buf[osl] = u.get_outputs()
-                for plan in held:  # inputs of units without feedthrough, at t_k
-                    gather(plan, t, buf)
-                # 2. record
-                if all_rec:
-                    rec[k] = buf[rec_idx]
-                else:
-                    rec[k, rec_ok] = buf[rec_src]
-                if k == n_steps:
-                    break
-                b_prev, b_k = b_k, b_prev
-                b_k[:] = buf
-                # 3. step
-                if jacobi:
-                    for plan in step_order:
-                        u, isl, _, _, _, _, _, ft, interp = plan
-                        if not ft:
-                            u.set_inputs(buf[isl])  # gathered at t_k above
-                        if interp is not None:
-                            u.set_input_derivatives(slopes(plan, k))
-                    for plan in step_order:
-                        plan[0].do_step(t, h)
-                    for plan in step_order:  # every output at t_k+1 before resolving
-                        buf[plan[5]] = plan[0].get_outputs()
-                else:
-                    for plan in step_order:
-                        u, isl, _, _, _, osl, _, ft, interp = plan
-                        if not u.continuous_outputs or interp is not None:
-                            # sampled units step with their t_k inputs; interpolating
-                            # FMUs get them at t_k plus the slope towards t_k+1
-                            if not ft:
-                                u.set_inputs(buf[isl])
-                            if interp is not None:
-                                u.set_input_derivatives(slopes(plan, k))
-                        else:
-                            gather(plan, t, buf)  # the newest values, held over the step
-                            u.set_inputs(buf[isl])
-                        u.do_step(t, h)
-                        buf[osl] = u.get_outputs()
-                k += 1
-                if progress is not None and k % chunk == 0:
-                    progress(k, n_steps)
-        except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
-            partial = RunResult.truncated(
-                rec, names, case.name, t0, h, k, f"failed at t = {t:.6g} s (step {k}): {exc}"
-            )
-            raise SimulationError(f"case {case.name!r}: {partial.message}", partial) from exc
-        if progress is not None:
-            progress(n_steps, n_steps)
-        return RunResult(
-            time=t0 + np.arange(n_steps + 1) * h,
-            values=rec,
-            names=tuple(names),
-            case=case.name,
-            completed=True,
-        )
+            executor(plan=plan, recorder=rec, progress=progress, stop_requested=stop_requested)
+        except SimulationError as exc:
+            if own:
+                exc.partial = rec.result()  # type: ignore[attr-defined]
+            raise
+        return rec.result() if own else None  # type: ignore[attr-defined]
 
     def terminate(self) -> None:
         """Terminate every unit (always call, e.g. in ``finally``)."""
@@ -338,3 +643,219 @@ class Master:
 
     def __exit__(self, *exc: object) -> None:
         self.terminate()
+
+
+# --------------------------------------------------------------------------- shared by executors
+def prepare_units(plan: RunPlan) -> None:
+    """Apply the plan's start values, bind and initialise every enabled unit."""
+    for p in plan.units:
+        u = p.unit
+        if p.name in plan.parameters:
+            u.parameters = dict(plan.parameters[p.name])  # type: ignore[attr-defined]
+        u.bind(p.bound)
+        u.initialize(plan.t0, plan.stop)
+
+
+class BlockWriter:
+    """The one block of rows an executor holds, handed to the recorder when full."""
+
+    def __init__(self, plan: RunPlan, recorder: Recorder) -> None:
+        r = plan.record
+        self.recorder = recorder
+        self.block = np.full((r.block_rows, len(r.names)), np.nan)
+        self.filled = 0  # rows of the current block
+        self.rows = 0  # rows handed over
+        recorder.begin(plan.case.name, r.names, plan.t0, plan.row_dt, r.n_rows)
+
+    def flush(self) -> None:
+        """Hand the filled rows over (the block is reused)."""
+        if self.filled:
+            self.recorder.write(self.block[: self.filled])
+            self.rows += self.filled
+            self.filled = 0
+
+
+def fail(plan: RunPlan, writer: BlockWriter, exc: BaseException, k: int, t: float) -> SimulationError:
+    """Flush, end the recorder and build the error of a run that stopped at step ``k``."""
+    name = plan.case.name
+    if isinstance(exc, _Diverged):
+        k = exc.step
+        t = plan.t0 + k * plan.step
+        msg = f"{exc.signal} = {exc.value!r} at t = {t:.6g} s (step {k})"
+        err: SimulationError = DivergenceError(f"case {name!r}: {msg}", None, exc.signal, t, k)
+    elif isinstance(exc, _Interrupted):
+        msg = f"interrupted at t = {t:.6g} s (step {k})"
+        err = RunInterrupted(f"case {name!r}: {msg}")
+    else:
+        msg = f"failed at t = {t:.6g} s (step {k}): {exc}"
+        err = SimulationError(f"case {name!r}: {msg}")
+    try:
+        writer.flush()
+    finally:
+        writer.recorder.end(False, msg)
+    return err
+
+
+class _Diverged(Exception):
+    """A non-finite output (internal; :func:`fail` turns it into a DivergenceError)."""
+
+    def __init__(self, signal: str, value: float, step: int) -> None:
+        super().__init__(signal)
+        self.signal = signal
+        self.value = value
+        self.step = step
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def diverged(plan: RunPlan, slot: int, value: float, step: int) -> _Diverged:
+    """The divergence of buffer entry ``slot`` found with the outputs of point ``step``."""
+    return _Diverged(plan.slot_name(slot), float(value), step)
+
+
+def _first_bad(plan: RunPlan, osl: slice, y: np.ndarray, step: int) -> _Diverged:
+    j = int(np.flatnonzero(~np.isfinite(y))[0])
+    return diverged(plan, osl.start + j, y[j], step)
+
+
+# --------------------------------------------------------------------------- Python executor
+def run_python(
+    *,
+    plan: RunPlan,
+    recorder: Recorder,
+    progress: ProgressHook | None = None,
+    stop_requested: StopHook | None = None,
+) -> None:
+    """Run ``plan`` in Python (the reference executor); rows go to ``recorder``."""
+    h, t0, n_steps = plan.step, plan.t0, plan.n_steps
+    every = plan.record.every
+    R = plan.record.block_rows
+    buf = np.zeros(plan.size)
+    b_k = np.zeros(plan.size)  # buffer at t_k (after resolution)
+    b_prev = np.zeros(plan.size)  # buffer at t_k-1
+    manips = [make_manipulator(f.spec) for f in plan.faults]
+    slots = [f.slot for f in plan.faults]
+    # local tuples of the named fields (attribute access is the loop's main cost)
+    units = [
+        (
+            p.unit,
+            p.inputs,
+            p.sources,
+            p.factor,
+            p.offset,
+            p.outputs,
+            tuple((slots[j], manips[j]) for j in p.faults),
+            p.feedthrough,
+            None if p.interpolation is None else (p.interpolation.scale, p.interpolation.fresh),
+            p.continuous,
+        )
+        for p in plan.units
+    ]
+    visits = [(units[v.unit], v.sets_inputs) for v in plan.visits]
+    held = [units[i] for i in plan.held]
+    step_order = [units[i] for i in plan.step_order]
+    rec_idx = plan.record.index
+    rec_ok = rec_idx >= 0
+    all_rec = bool(rec_ok.all())
+    rec_src = rec_idx[rec_ok]
+    jacobi = plan.jacobi
+    writer = BlockWriter(plan, recorder)
+    block = writer.block
+    isfinite = np.isfinite
+
+    def gather(up, t: float, source: np.ndarray) -> None:
+        _, isl, src, fac, ofs, _, mans, _, _, _ = up
+        vals = source[src]
+        if fac is not None:
+            vals = vals * fac
+        if ofs is not None:
+            vals = vals + ofs
+        buf[isl] = vals
+        for slot, m in mans:
+            buf[slot] = m(t, buf[slot])
+
+    def slopes(up, k: int) -> np.ndarray:
+        scale, new = up[8]
+        src = up[2]
+        ahead = np.where(new, buf[src], b_k[src])
+        behind = np.where(new, b_k[src], b_prev[src] if k > 0 else b_k[src])
+        return (ahead - behind) * scale
+
+    k = 0
+    t = t0
+    try:
+        prepare_units(plan)
+        while True:
+            t = t0 + k * h
+            # 1. resolve signals at t_k
+            for up, sets in visits:
+                u = up[0]
+                if sets:
+                    gather(up, t, buf)
+                    u.set_inputs(buf[up[1]])
+                y = u.get_outputs()
+                if not isfinite(y).all():
+                    raise _first_bad(plan, up[5], y, k)
+                buf[up[5]] = y
+            for up in held:  # inputs of units without feedthrough, at t_k
+                gather(up, t, buf)
+            # 2. record
+            if k % every == 0:
+                row = block[writer.filled]
+                if all_rec:
+                    row[:] = buf[rec_idx]
+                else:
+                    row[rec_ok] = buf[rec_src]
+                writer.filled += 1
+                if writer.filled == R and k < n_steps:  # block boundary
+                    writer.flush()
+                    if progress is not None:
+                        progress(k, n_steps)
+                    if stop_requested is not None and stop_requested():
+                        raise _Interrupted()
+            if k == n_steps:
+                break
+            b_prev, b_k = b_k, b_prev
+            b_k[:] = buf
+            # 3. step
+            if jacobi:
+                for up in step_order:
+                    u, isl, _, _, _, _, _, ft, interp, _ = up
+                    if not ft:
+                        u.set_inputs(buf[isl])  # gathered at t_k above
+                    if interp is not None:
+                        u.set_input_derivatives(slopes(up, k))
+                for up in step_order:
+                    up[0].do_step(t, h)
+                for up in step_order:  # every output at t_k+1 before resolving
+                    y = up[0].get_outputs()
+                    if not isfinite(y).all():
+                        raise _first_bad(plan, up[5], y, k + 1)
+                    buf[up[5]] = y
+            else:
+                for up in step_order:
+                    u, isl, _, _, _, osl, _, ft, interp, cont = up
+                    if not cont or interp is not None:
+                        # sampled units step with their t_k inputs; interpolating
+                        # FMUs get them at t_k plus the slope towards t_k+1
+                        if not ft:
+                            u.set_inputs(buf[isl])
+                        if interp is not None:
+                            u.set_input_derivatives(slopes(up, k))
+                    else:
+                        gather(up, t, buf)  # the newest values, held over the step
+                        u.set_inputs(buf[isl])
+                    u.do_step(t, h)
+                    y = u.get_outputs()
+                    if not isfinite(y).all():
+                        raise _first_bad(plan, osl, y, k + 1)
+                    buf[osl] = y
+            k += 1
+    except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
+        raise fail(plan, writer, exc, k, t) from (None if isinstance(exc, (_Diverged, _Interrupted)) else exc)
+    writer.flush()
+    recorder.end(True, "")
+    if progress is not None:
+        progress(n_steps, n_steps)

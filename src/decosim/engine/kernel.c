@@ -19,7 +19,7 @@
 
 enum { KIND_FMU = 0, KIND_RECORD = 1, KIND_ISMC = 2 };
 enum { FAULT_STEP = 0, FAULT_STUCK = 1, FAULT_NOISE = 2 };
-enum { ERR_NONE = 0, ERR_SETREAL = 1, ERR_GETREAL = 2, ERR_DOSTEP = 3, ERR_SETDER = 4 };
+enum { ERR_NONE = 0, ERR_SETREAL = 1, ERR_GETREAL = 2, ERR_DOSTEP = 3, ERR_SETDER = 4, ERR_NONFINITE = 5 };
 
 typedef struct {
     int32_t kind;
@@ -59,8 +59,9 @@ typedef struct {
     int32_t kind;
     int64_t slot;
     double K;
-    const uint8_t *active; /* n_steps + 1 */
-    const double *noise;   /* n_steps + 1 (noise only) */
+    double start, stop;  /* active while start <= t + 1e-12 and t < stop - 1e-12 */
+    const double *noise; /* noise only: values of the points noise_k0 ... of this call */
+    int64_t noise_k0;
     int32_t held_set;
     double held;
 } fault_t;
@@ -82,18 +83,22 @@ typedef struct {
     double *buf, *b_k, *b_prev;
     int32_t n_rec;
     const int64_t *rec_idx;
-    double *rec;
+    double *rec;       /* the record block: rows of this call, from row 0 */
+    int64_t rec_every; /* record k % rec_every == 0 */
+    int64_t rec_n;     /* rows written into rec by this call */
     double t0, h;
     int64_t n_steps;
     /* progress and errors */
     int64_t k;
     int32_t done;
     int32_t err_code, err_unit, err_status;
+    int64_t err_slot; /* ERR_NONFINITE: first non-finite buffer index */
+    int64_t err_step; /* ERR_NONFINITE: the communication point of that value */
 } plan_t;
 
-static double manipulate(fault_t *f, int64_t k, double v)
+static double manipulate(fault_t *f, int64_t k, double t, double v)
 {
-    if (!f->active[k]) return v;
+    if (!(f->start <= t + 1e-12 && t < f->stop - 1e-12)) return v;
     switch (f->kind) {
     case FAULT_STEP:
         return (1.0 - f->K) * v;
@@ -104,11 +109,11 @@ static double manipulate(fault_t *f, int64_t k, double v)
         }
         return f->held;
     default:
-        return f->noise[k];
+        return f->noise[k - f->noise_k0];
     }
 }
 
-static void gather(plan_t *p, unit_t *u, int64_t k)
+static void gather(plan_t *p, unit_t *u, int64_t k, double t)
 {
     double *buf = p->buf;
     for (int32_t i = 0; i < u->in_n; i++) {
@@ -119,7 +124,7 @@ static void gather(plan_t *p, unit_t *u, int64_t k)
     }
     for (int32_t j = 0; j < u->n_faults; j++) {
         fault_t *f = &p->faults[u->faults[j]];
-        buf[f->slot] = manipulate(f, k, buf[f->slot]);
+        buf[f->slot] = manipulate(f, k, t, buf[f->slot]);
     }
 }
 
@@ -166,6 +171,22 @@ static double dot(const double *a, const double *x, int32_t n)
     double s = 0.0;
     for (int32_t i = 0; i < n; i++) s += a[i] * x[i];
     return s;
+}
+
+static int outputs_finite(plan_t *p, int32_t idx, int64_t step)
+{
+    unit_t *u = &p->units[idx];
+    const double *y = p->buf + u->out_start;
+    for (int32_t i = 0; i < u->out_n; i++) {
+        if (!isfinite(y[i])) {
+            p->err_code = ERR_NONFINITE;
+            p->err_unit = idx;
+            p->err_slot = u->out_start + i;
+            p->err_step = step;
+            return -1;
+        }
+    }
+    return 0;
 }
 
 static int get_outputs(plan_t *p, int32_t idx)
@@ -218,7 +239,7 @@ static int do_step(plan_t *p, int32_t idx, double t)
 
 /* Run communication points p->k, p->k + 1, ... until k_stop (exclusive, after
  * the step) or the last point n_steps (then p->done = 1). Returns 0, or -1 on
- * an FMI error (p->err_*; p->k is the step that failed). */
+ * an FMI error or a non-finite value (p->err_*; p->k is the step that failed). */
 int decosim_run(plan_t *p, int64_t k_stop)
 {
     int64_t k = p->k;
@@ -232,16 +253,20 @@ int decosim_run(plan_t *p, int64_t k_stop)
         for (int32_t v = 0; v < p->n_visits; v++) {
             int32_t idx = p->visit_unit[v];
             if (p->visit_sets[v]) {
-                gather(p, &p->units[idx], k);
+                gather(p, &p->units[idx], k, t);
                 TRY(set_inputs(p, idx));
             }
             TRY(get_outputs(p, idx));
+            TRY(outputs_finite(p, idx, k));
         }
-        for (int32_t j = 0; j < p->n_held; j++) gather(p, &p->units[p->held[j]], k);
+        for (int32_t j = 0; j < p->n_held; j++) gather(p, &p->units[p->held[j]], k, t);
         /* 2. record */
-        double *row = p->rec + k * (int64_t)p->n_rec;
-        for (int32_t j = 0; j < p->n_rec; j++)
-            if (p->rec_idx[j] >= 0) row[j] = buf[p->rec_idx[j]];
+        if (k % p->rec_every == 0) {
+            double *row = p->rec + p->rec_n * (int64_t)p->n_rec;
+            for (int32_t j = 0; j < p->n_rec; j++)
+                if (p->rec_idx[j] >= 0) row[j] = buf[p->rec_idx[j]];
+            p->rec_n += 1;
+        }
         if (k == p->n_steps) {
             p->done = 1;
             return 0;
@@ -257,7 +282,10 @@ int decosim_run(plan_t *p, int64_t k_stop)
                 if (u->scale) TRY(set_slopes(p, idx, k));
             }
             for (int32_t s = 0; s < p->n_step; s++) TRY(do_step(p, p->step_order[s], t));
-            for (int32_t s = 0; s < p->n_step; s++) TRY(get_outputs(p, p->step_order[s]));
+            for (int32_t s = 0; s < p->n_step; s++) {
+                TRY(get_outputs(p, p->step_order[s]));
+                TRY(outputs_finite(p, p->step_order[s], k + 1));
+            }
         } else {
             for (int32_t s = 0; s < p->n_step; s++) {
                 int32_t idx = p->step_order[s];
@@ -266,11 +294,12 @@ int decosim_run(plan_t *p, int64_t k_stop)
                     if (!u->ft) TRY(set_inputs(p, idx));
                     if (u->scale) TRY(set_slopes(p, idx, k));
                 } else {
-                    gather(p, u, k);
+                    gather(p, u, k, t);
                     TRY(set_inputs(p, idx));
                 }
                 TRY(do_step(p, idx, t));
                 TRY(get_outputs(p, idx));
+                TRY(outputs_finite(p, idx, k + 1));
             }
         }
         k += 1;

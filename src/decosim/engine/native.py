@@ -1,12 +1,20 @@
-"""The native engine: :meth:`decosim.master.Master.run`'s loop in compiled C.
+"""The native engine: :func:`decosim.master.run_python`'s loop in compiled C.
 
-:func:`unsupported` says whether a run can go native (``None``) or names the
-first unit or fault that prevents it; :func:`run` builds the plan arrays from the
-master's plans, initialises the units exactly as the Python engine does, and
-calls the kernel in chunks of about 0.5 % of the steps (so the progress hook
-and Ctrl-C work). The kernel makes the same FMI calls in the same order with
-the same values as the Python loop, and the same floating-point operations for
-gathers, slopes and the ISMC controller, so both engines give identical results.
+:func:`unsupported` says whether a :class:`~decosim.master.RunPlan` can run
+natively (``None``) or names the first unit or fault that prevents it;
+:func:`run` lays the plan's named fields (unit slices, sources, factors,
+interpolation flags, visits, step order, faults, record index) out as C
+structs, initialises the units exactly as the Python executor does, and calls
+the kernel once per record block (about 0.5 % of the run), so the recorder,
+the progress hook, ``stop_requested`` and Ctrl-C are served at the same
+points as in Python. The kernel makes the same FMI calls in the same order
+with the same values as the Python loop, the same floating-point operations
+for gathers, slopes and the ISMC controller, and the same non-finite checks
+(after every ``get_outputs``), so both engines give identical results and errors.
+
+Noise faults draw their values per block from the manipulator's random
+stream, and fault windows are evaluated in C from the same ``t0 + k*h``, so
+nothing of size ``n_steps`` is allocated: memory does not grow with the run.
 
 The kernel (``kernel.c``) is compiled on first use with ``$CC`` (default
 ``gcc``) ``-O2 -shared -fPIC -ffp-contract=off`` into
@@ -22,21 +30,33 @@ import os
 import shlex
 import subprocess
 import tempfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from decosim._filelock import locked
-from decosim.errors import FmuError, SimulationError
-from decosim.results import RunResult
+from decosim.errors import FmuError
+from decosim.master import (
+    BlockWriter,
+    RunPlan,
+    UnitPlan,
+    _Diverged,
+    _Interrupted,
+    diverged,
+    fail,
+    prepare_units,
+)
+from decosim.recording import Recorder
+from decosim.system import FaultSpec
 
 __all__ = ["kernel_path", "run", "unsupported"]
 
 _KIND_FMU, _KIND_RECORD, _KIND_ISMC = 0, 1, 2
 _FAULT_KINDS = {"step": 0, "stuck": 1, "noise": 2}
 _ERR_FUNCS = {1: "fmi2SetReal", 2: "fmi2GetReal", 3: "fmi2DoStep", 4: "fmi2SetRealInputDerivatives"}
+_ERR_NONFINITE = 5
 _CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off")
 
 _p = ct.c_void_p
@@ -92,8 +112,10 @@ class _Fault(ct.Structure):
         ("kind", _i32),
         ("slot", _i64),
         ("K", _f64),
-        ("active", _p),
+        ("start", _f64),
+        ("stop", _f64),
         ("noise", _p),
+        ("noise_k0", _i64),
         ("held_set", _i32),
         ("held", _f64),
     ]
@@ -120,6 +142,8 @@ class _Plan(ct.Structure):
         ("n_rec", _i32),
         ("rec_idx", _p),
         ("rec", _p),
+        ("rec_every", _i64),
+        ("rec_n", _i64),
         ("t0", _f64),
         ("h", _f64),
         ("n_steps", _i64),
@@ -128,6 +152,8 @@ class _Plan(ct.Structure):
         ("err_code", _i32),
         ("err_unit", _i32),
         ("err_status", _i32),
+        ("err_slot", _i64),
+        ("err_step", _i64),
     ]
 
 
@@ -207,17 +233,14 @@ def _record_ok(u: Any, h: float, t0: float, stop: float, n_steps: int) -> bool:
     return n_steps * inc <= n + 1
 
 
-def unsupported(
-    graph: Any, manips: Mapping[str, Sequence[tuple[int, Any]]], h: float, t0: float, stop: float
-) -> str | None:
-    """``None`` if the run can go native, else why not (the first unit or fault in the way)."""
+def unsupported(plan: RunPlan) -> str | None:
+    """``None`` if ``plan`` can run natively, else why not (the first unit or fault in the way)."""
     from decosim.controllers.ismc import IsmcController
-    from decosim.faults import Manipulator
     from decosim.fmu_unit import FmuUnit
     from decosim.records import RecordUnit
 
-    n_steps = round((stop - t0) / h)
-    for u in graph.units:
+    for up in plan.units:
+        u = up.unit
         kind = type(u)
         if kind is FmuUnit:
             fmu = u._fmu
@@ -226,8 +249,8 @@ def unsupported(
                     if not hasattr(fmu.dll, fn):
                         return f"unit {u.name!r}: the FMU does not export {fn}"
         elif kind is RecordUnit:
-            if not _record_ok(u, h, t0, stop, n_steps):
-                return f"unit {u.name!r}: record step {u.step} does not tabulate the grid of step {h}"
+            if not _record_ok(u, plan.step, plan.t0, plan.stop, plan.n_steps):
+                return f"unit {u.name!r}: record step {u.step} does not tabulate the grid of step {plan.step}"
         elif kind is IsmcController:
             if not u._scalar:
                 return f"unit {u.name!r}: ISMC with {u._m} inputs (only m = 1 is native)"
@@ -235,10 +258,9 @@ def unsupported(
                 return f"unit {u.name!r}: state-dependent mu with known interconnections"
         else:
             return f"unit {u.name!r} ({kind.__name__}) has no native implementation"
-    for name, lst in manips.items():
-        for _, m in lst:
-            if type(m) is not Manipulator or m.spec.kind not in _FAULT_KINDS:
-                return f"{m.spec.where}: fault on {name} ({m.spec.kind}) has no native implementation"
+    for f in plan.faults:
+        if f.spec.kind not in _FAULT_KINDS:
+            return f"{f.spec.where}: fault on {f.spec.target} ({f.spec.kind}) has no native implementation"
     if _kernel() is None:
         return f"the C kernel is not available: {_LIB_ERROR}"
     return None
@@ -258,160 +280,162 @@ def _fn(dll: ct.CDLL, name: str) -> int:
     return ct.cast(getattr(dll, name), ct.c_void_p).value  # type: ignore[return-value]
 
 
-def run(
-    *,
-    graph: Any,
-    visits: Sequence[tuple[tuple, bool]],
-    held: Sequence[tuple],
-    step_order: Sequence[tuple],
-    manips: Mapping[str, Sequence[tuple[int, Any]]],
-    names: Sequence[str],
-    rec: np.ndarray,
-    rec_idx: np.ndarray,
-    buf: np.ndarray,
-    case: Any,
-    t0: float,
-    stop: float,
-    h: float,
-    n_steps: int,
-    jacobi: bool,
-    progress: Callable[[int, int], None] | None = None,
-) -> RunResult:
-    """Run the master's plans natively (the Python loop's contract, results and errors)."""
+def _unit_struct(cu: _Unit, up: UnitPlan, plan: RunPlan, keep: list) -> None:
+    """Fill one kernel unit from its plan (buffer layout, interpolation) and its kind."""
     from decosim.fmu_unit import FmuUnit
     from decosim.records import RecordUnit
 
+    u = up.unit
+    h = plan.step
+    cu.in_start, cu.in_n = up.inputs.start, up.inputs.stop - up.inputs.start
+    cu.out_start, cu.out_n = up.outputs.start, up.outputs.stop - up.outputs.start
+    cu.ft = int(up.feedthrough)
+    cu.continuous = int(up.continuous)
+    cu.n_faults = len(up.faults)
+    cu.faults = _arr(up.faults, np.int32, keep)
+    cu.src = _arr(up.sources, np.int64, keep)
+    cu.fac = _arr(up.factor, np.float64, keep)
+    cu.ofs = _arr(up.offset, np.float64, keep)
+    if up.interpolation is not None:
+        cu.scale = _arr(up.interpolation.scale, np.float64, keep)
+        cu.newflag = _arr(up.interpolation.fresh, np.uint8, keep)
+    cu.der = _arr(np.zeros(cu.in_n), np.float64, keep)
+    if type(u) is FmuUnit:
+        fmu = u._fmu
+        assert fmu is not None  # initialised before the kernel plan is built
+        cu.kind = _KIND_FMU
+        cu.comp = fmu.component
+        cu.set_real = _fn(fmu.dll, "fmi2SetReal")
+        cu.get_real = _fn(fmu.dll, "fmi2GetReal")
+        cu.do_step = _fn(fmu.dll, "fmi2DoStep")
+        cu.set_der = _fn(fmu.dll, "fmi2SetRealInputDerivatives")
+        keep.extend((u._in_vr, u._out_vr, u._der_order))
+        cu.in_vr = ct.addressof(u._in_vr)
+        cu.out_vr = ct.addressof(u._out_vr)
+        cu.der_order = ct.addressof(u._der_order)
+    elif type(u) is RecordUnit:
+        cu.kind = _KIND_RECORD
+        inc = max(1, round(h / u.step))
+        cu.table = _arr(u._grid[::inc][: plan.n_steps + 1], np.float64, keep)
+        cu.rec_k = 0
+    else:  # IsmcController, m = 1
+        p = u.params
+        cu.kind = _KIND_ISMC
+        cu.n_x = len(u.inputs)
+        cu.pos = _arr(u._pos, np.int64, keep)
+        x = np.zeros(cu.n_x)
+        keep.append(x)
+        cu.x = x.ctypes.data
+        cu.k1 = _arr(u._k1, np.float64, keep)
+        cu.g1 = _arr(u._g1, np.float64, keep)
+        cu.m1 = _arr(u._m1, np.float64, keep)
+        cu.mu0, cu.mu_x, cu.beta = float(p.mu0), float(p.mu_x), float(p.beta)
+        cu.latched, cu.gx0, cu.i1 = 0, 0.0, 0.0
+
+
+def run(
+    *,
+    plan: RunPlan,
+    recorder: Recorder,
+    progress: Callable[[int, int], None] | None = None,
+    stop_requested: Callable[[], bool] | None = None,
+) -> None:
+    """Run ``plan`` natively: the Python executor's contract, rows, errors and calls.
+
+    The kernel runs one record block per call (``block_rows * every`` steps) and
+    writes the block's rows into the writer's block buffer; Python hands the
+    block to the recorder, reports progress and asks ``stop_requested`` between
+    calls, exactly where the Python executor does.
+    """
     lib = _kernel()
     assert lib is not None
-    units = list(graph.units)
-    index = {u.name: i for i, u in enumerate(units)}
-    plans = {p[0].name: p for p in step_order}
+    units = [up.unit for up in plan.units]
+    h, t0, n_steps = plan.step, plan.t0, plan.n_steps
+    E, R, n_rows = plan.record.every, plan.record.block_rows, plan.record.n_rows
     keep: list = []
-    t_grid = t0 + np.arange(n_steps + 1) * h  # the same floats as t0 + k*h
     k = 0
     t = t0
-    plan = _Plan()
+    cplan = _Plan()
     c_units = (_Unit * max(1, len(units)))()
+    c_faults = (_Fault * max(1, len(plan.faults)))()
+    writer = BlockWriter(plan, recorder)
     try:
-        for u in units:
-            u.bind(graph.bound[u.name])
-            u.initialize(t0, stop)
-        faults: list[tuple[int, Any]] = []
-        fault_of: dict[str, list[int]] = {}
-        for uname, lst in manips.items():
-            for slot, m in lst:
-                m.reset()
-                fault_of.setdefault(uname, []).append(len(faults))
-                faults.append((slot, m))
-        c_faults = (_Fault * max(1, len(faults)))()
-        for i, (slot, m) in enumerate(faults):
-            s = m.spec
+        prepare_units(plan)
+        rngs: list[tuple[int, np.random.Generator, FaultSpec]] = []
+        for i, f in enumerate(plan.faults):
+            s = f.spec
             cf = c_faults[i]
             cf.kind = _FAULT_KINDS[s.kind]
-            cf.slot = slot
+            cf.slot = f.slot
             cf.K = float(s.K) if s.kind == "step" else 0.0
-            active = (s.start <= t_grid + 1e-12) & (t_grid < s.stop - 1e-12)
-            cf.active = _arr(active, np.uint8, keep)
-            if s.kind == "noise":
-                noise = np.zeros(n_steps + 1)
-                rng = np.random.default_rng(s.seed)  # the manipulator's stream: one draw per active point
-                noise[active] = rng.uniform(s.low, s.high, size=int(active.sum()))
-                cf.noise = _arr(noise, np.float64, keep)
-        for i, u in enumerate(units):
-            _, isl, src, fac, ofs, osl, _, ft, interp = plans[u.name]
-            cu = c_units[i]
-            cu.in_start, cu.in_n = isl.start, isl.stop - isl.start
-            cu.out_start, cu.out_n = osl.start, osl.stop - osl.start
-            cu.ft = int(bool(ft))
-            cu.continuous = int(bool(u.continuous_outputs))
-            fl = fault_of.get(u.name, [])
-            cu.n_faults = len(fl)
-            cu.faults = _arr(fl, np.int32, keep)
-            cu.src = _arr(src, np.int64, keep)
-            cu.fac = _arr(fac, np.float64, keep)
-            cu.ofs = _arr(ofs, np.float64, keep)
-            if interp is not None:
-                cu.scale = _arr(interp[0], np.float64, keep)
-                cu.newflag = _arr(interp[1], np.uint8, keep)
-            cu.der = _arr(np.zeros(cu.in_n), np.float64, keep)
-            if type(u) is FmuUnit:
-                fmu = u._fmu
-                assert fmu is not None  # initialised by run() before the plan is built
-                cu.kind = _KIND_FMU
-                cu.comp = fmu.component
-                cu.set_real = _fn(fmu.dll, "fmi2SetReal")
-                cu.get_real = _fn(fmu.dll, "fmi2GetReal")
-                cu.do_step = _fn(fmu.dll, "fmi2DoStep")
-                cu.set_der = _fn(fmu.dll, "fmi2SetRealInputDerivatives")
-                keep.extend((u._in_vr, u._out_vr, u._der_order))
-                cu.in_vr = ct.addressof(u._in_vr)
-                cu.out_vr = ct.addressof(u._out_vr)
-                cu.der_order = ct.addressof(u._der_order)
-            elif type(u) is RecordUnit:
-                cu.kind = _KIND_RECORD
-                inc = max(1, round(h / u.step))
-                cu.table = _arr(u._grid[::inc][: n_steps + 1], np.float64, keep)
-                cu.rec_k = 0
-            else:  # IsmcController, m = 1
-                p = u.params
-                cu.kind = _KIND_ISMC
-                cu.n_x = len(u.inputs)
-                cu.pos = _arr(u._pos, np.int64, keep)
-                x = np.zeros(cu.n_x)
-                keep.append(x)
-                cu.x = x.ctypes.data
-                cu.k1 = _arr(u._k1, np.float64, keep)
-                cu.g1 = _arr(u._g1, np.float64, keep)
-                cu.m1 = _arr(u._m1, np.float64, keep)
-                cu.mu0, cu.mu_x, cu.beta = float(p.mu0), float(p.mu_x), float(p.beta)
-                cu.latched, cu.gx0, cu.i1 = 0, 0.0, 0.0
-        b_k = np.zeros(graph.size)
-        b_prev = np.zeros(graph.size)
-        assert buf.flags.c_contiguous and rec.flags.c_contiguous and rec.dtype == np.float64
-        plan.n_units, plan.units = len(units), ct.addressof(c_units)
-        plan.n_visits = len(visits)
-        plan.visit_unit = _arr([index[p[0].name] for p, _ in visits], np.int32, keep)
-        plan.visit_sets = _arr([bool(s) for _, s in visits], np.uint8, keep)
-        plan.n_held = len(held)
-        plan.held = _arr([index[p[0].name] for p in held], np.int32, keep)
-        plan.n_step = len(step_order)
-        plan.step_order = _arr([index[p[0].name] for p in step_order], np.int32, keep)
-        plan.jacobi = int(jacobi)
-        plan.n_faults, plan.faults = len(faults), ct.addressof(c_faults)
-        plan.size = graph.size
-        plan.buf, plan.b_k, plan.b_prev = buf.ctypes.data, b_k.ctypes.data, b_prev.ctypes.data
-        plan.n_rec = len(names)
-        plan.rec_idx = _arr(rec_idx, np.int64, keep)
-        plan.rec = rec.ctypes.data
-        plan.t0, plan.h, plan.n_steps = t0, h, n_steps
-        plan.k, plan.done = 0, 0
-        chunk = max(1, n_steps // 200)
+            cf.start, cf.stop = float(s.start), float(s.stop)
+            if s.kind == "noise":  # the manipulator's stream: one draw per active point, drawn per block
+                rngs.append((i, np.random.default_rng(s.seed), s))
+        for i, up in enumerate(plan.units):
+            _unit_struct(c_units[i], up, plan, keep)
+        buf = np.zeros(plan.size)
+        b_k = np.zeros(plan.size)
+        b_prev = np.zeros(plan.size)
+        block = writer.block
+        assert block.flags.c_contiguous and block.dtype == np.float64
+        cplan.n_units, cplan.units = len(units), ct.addressof(c_units)
+        cplan.n_visits = len(plan.visits)
+        cplan.visit_unit = _arr([v.unit for v in plan.visits], np.int32, keep)
+        cplan.visit_sets = _arr([v.sets_inputs for v in plan.visits], np.uint8, keep)
+        cplan.n_held = len(plan.held)
+        cplan.held = _arr(plan.held, np.int32, keep)
+        cplan.n_step = len(plan.step_order)
+        cplan.step_order = _arr(plan.step_order, np.int32, keep)
+        cplan.jacobi = int(plan.jacobi)
+        cplan.n_faults, cplan.faults = len(plan.faults), ct.addressof(c_faults)
+        cplan.size = plan.size
+        cplan.buf, cplan.b_k, cplan.b_prev = buf.ctypes.data, b_k.ctypes.data, b_prev.ctypes.data
+        cplan.n_rec = len(plan.record.names)
+        cplan.rec_idx = _arr(plan.record.index, np.int64, keep)
+        cplan.rec = block.ctypes.data
+        cplan.rec_every = E
+        cplan.t0, cplan.h, cplan.n_steps = t0, h, n_steps
+        cplan.k, cplan.done = 0, 0
+        row0 = 0
+        noise_keep: list = []
         while True:
-            status = lib.decosim_run(ct.byref(plan), (k // chunk + 1) * chunk)
-            k = plan.k
+            last_row = min(row0 + R, n_rows) - 1
+            k_stop = last_row * E + 1  # the call records rows row0 ... last_row
+            k_start = int(cplan.k)
+            noise_keep.clear()
+            for i, rng, s in rngs:
+                ks = t0 + np.arange(k_start, k_stop) * h
+                active = (s.start <= ks + 1e-12) & (ks < s.stop - 1e-12)
+                noise = np.zeros(k_stop - k_start)
+                noise[active] = rng.uniform(s.low, s.high, size=int(active.sum()))
+                c_faults[i].noise = _arr(noise, np.float64, noise_keep)
+                c_faults[i].noise_k0 = k_start
+            cplan.rec_n = 0
+            status = lib.decosim_run(ct.byref(cplan), k_stop)
+            k = int(cplan.k)
             t = t0 + k * h
+            writer.filled = int(cplan.rec_n)
             if status != 0:
-                raise _fmi_error(units[plan.err_unit], plan.err_code, plan.err_status, t)
-            if plan.done:
+                if cplan.err_code == _ERR_NONFINITE:
+                    slot = int(cplan.err_slot)
+                    raise diverged(plan, slot, buf[slot], int(cplan.err_step))
+                raise _fmi_error(units[cplan.err_unit], cplan.err_code, cplan.err_status, t)
+            if cplan.done:
                 break
+            writer.flush()
+            row0 = last_row + 1
             if progress is not None:
-                progress(k, n_steps)
+                progress(k_stop - 1, n_steps)
+            if stop_requested is not None and stop_requested():
+                raise _Interrupted()
     except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
-        _sync(units, c_units, t0, h, plan.k)
-        partial = RunResult.truncated(
-            rec, names, case.name, t0, h, k, f"failed at t = {t:.6g} s (step {k}): {exc}"
-        )
-        raise SimulationError(f"case {case.name!r}: {partial.message}", partial) from exc
+        _sync(units, c_units, t0, h, int(cplan.k))
+        raise fail(plan, writer, exc, k, t) from (None if isinstance(exc, (_Diverged, _Interrupted)) else exc)
     _sync(units, c_units, t0, h, n_steps)
+    writer.flush()
+    recorder.end(True, "")
     if progress is not None:
         progress(n_steps, n_steps)
-    return RunResult(
-        time=t0 + np.arange(n_steps + 1) * h,
-        values=rec,
-        names=tuple(names),
-        case=case.name,
-        completed=True,
-    )
 
 
 def _fmi_error(u: Any, code: int, status: int, t: float) -> FmuError:
