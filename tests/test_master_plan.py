@@ -162,10 +162,12 @@ def test_check_case_leaves_fmu_parameters_alone(floor_fmu) -> None:
     m = Master([fmu], [], 0.01)
     m.check_case(0.1, CaseSpec("c", parameters={"floor1": {"damper_mode": 0}}))
     assert fmu.parameters == {"m": 6000.0}
-    with pytest.raises(ConfigError, match=r"parameter 'mass' is not a variable"):
+    with pytest.raises(ConfigError, match=r"case 'c'\.parameters\.floor1: 'mass' is not a variable"):
         m.check_case(0.1, CaseSpec("c", parameters={"floor1": {"mass": 1.0}}))
-    with pytest.raises(ConfigError, match=r"'damper_mode' of .* expects a Integer"):
+    with pytest.raises(ConfigError, match=r"'damper_mode' of .* expects an Integer"):
         m.check_case(0.1, CaseSpec("c", parameters={"floor1": {"damper_mode": 1.5}}))
+    with pytest.raises(ConfigError, match=r"damper_mode' of Floor = 7 is above its declared maximum"):
+        m.check_case(0.1, CaseSpec("c", where="s.toml: cases[0]", parameters={"floor1": {"damper_mode": 7}}))
     assert fmu.parameters == {"m": 6000.0}
 
 

@@ -52,6 +52,7 @@ rows recorded so far (``None`` with a custom recorder: it already has them).
 from __future__ import annotations
 
 import fnmatch
+import inspect
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -400,7 +401,12 @@ class Master:
             saved = u.parameters  # type: ignore[attr-defined]
             try:
                 u.parameters = dict(self._base_parameters[u.name])  # type: ignore[attr-defined]
-                u.set_parameters(case.parameters.get(u.name, {}))  # type: ignore[attr-defined]
+                values = case.parameters.get(u.name, {})
+                if values and "where" in inspect.signature(u.set_parameters).parameters:  # type: ignore[attr-defined]
+                    where = f"{case.where or f'case {case.name!r}'}.parameters.{u.name}"
+                    u.set_parameters(values, where=where)  # type: ignore[attr-defined]
+                else:
+                    u.set_parameters(values)  # type: ignore[attr-defined]
                 out[u.name] = dict(u.parameters)  # type: ignore[attr-defined]
             finally:
                 u.parameters = saved  # type: ignore[attr-defined]
