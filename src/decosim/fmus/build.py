@@ -105,8 +105,11 @@ def _flatten(mo_file: Path, model: str):
     import pymoca.ast
     import pymoca.parser
     import pymoca.tree
+    from pymoca.backends.casadi import generator as pymoca_generator
     from pymoca.backends.casadi.generator import generate
 
+    # pymoca 0.12 maps "/" to Python 2's __div__, which CasADi 3.8 MX lacks
+    pymoca_generator.OP_MAP["/"] = "__truediv__"
     try:
         text = mo_file.read_text(encoding="utf-8")
     except OSError as exc:
