@@ -27,7 +27,8 @@ them an FMU sees the other FMUs' outputs extrapolated linearly from the last two
 points (or interpolated, in Gauss-Seidel order, from one already stepped). That
 coupling error is second order in ``h``: each test checks the error against the
 monolithic ``solve_ivp`` model of the whole chapter falls by about 4 when ``h``
-is halved, and bounds it at the coarser ``h``.
+is halved, that the Richardson combination of the two runs removes most of
+it, and bounds it at the coarser ``h``.
 """
 
 from __future__ import annotations
@@ -40,11 +41,14 @@ from typing import ClassVar
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
 from decosim._resources import data_dir
+from decosim.errors import ConfigError
+from decosim.fmu_params import variable_info
 from decosim.fmu_unit import FmuUnit
 from decosim.fmus import available_models, fmu_path, validate
 from decosim.linearize import linearize_fmu
@@ -333,20 +337,50 @@ def test_fmu_passes_fmpy_validation(fmus, model: str) -> None:
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_every_parameter_declares_its_bounds(model: str) -> None:
-    """min <= default <= max for every parameter of the Modelica source (pymoca's reading)."""
-    import pymoca.ast
-    import pymoca.parser
-    import pymoca.tree
-
-    tree = pymoca.parser.parse((data_dir("modelica") / f"{model}.mo").read_text())
-    cls = pymoca.tree.flatten(tree, pymoca.ast.ComponentRef.from_string(model)).classes[model]
-    params = {n: s for n, s in cls.symbols.items() if "parameter" in s.prefixes}
+def test_every_parameter_declares_its_bounds(fmus, model: str) -> None:
+    """min <= default <= max for every model parameter, in the FMU's modelDescription.xml."""
+    info = variable_info(fmus[model])
+    params = {n: v for n, v in info.items() if v.causality == "parameter" and n != "max_step"}
     assert params
-    for name, sym in params.items():
-        lo, hi, val = (getattr(sym, a).value for a in ("min", "max", "value"))
-        assert isinstance(lo, int | float) and isinstance(hi, int | float), f"{model}.{name}: no min/max"
-        assert lo <= val <= hi, f"{model}.{name} = {val} outside [{lo}, {hi}]"
+    for name, v in params.items():
+        assert v.min is not None and v.max is not None, f"{model}.{name}: no min/max"
+        assert v.min <= float(v.start) <= v.max, f"{model}.{name} = {v.start} outside {v.bounds_text()}"
+
+
+@pytest.mark.parametrize(
+    ("model", "name", "value"),
+    [
+        ("GeneratorElectrical", "M", 0.0),  # inertia: divided by
+        ("GeneratorElectrical", "tau_v", -2.0),
+        ("GeneratorTurbine", "tau_m", 0.0),
+        ("Pendulum", "a_l", 1.5),  # a/l in [0, 1] (section 6.4.1)
+        ("Pendulum", "dm", -0.2),  # |dm| < 0.1
+        ("Pendulum", "n", 3),  # pendulum index 1 or 2
+        ("Benchmark", "d_omega", -1.0),
+    ],
+)
+def test_fmu_rejects_an_out_of_range_parameter(fmus, model: str, name: str, value: float) -> None:
+    """The FMU itself refuses the value at fmi2SetReal / fmi2SetInteger; FmuUnit before it."""
+    path = fmus[model]
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=_EXTRACTED.setdefault(str(path), extract(str(path))),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="bounds",
+    )
+    s.instantiate()
+    try:
+        s.setupExperiment(startTime=0.0)
+        setter = s.setInteger if isinstance(value, int) else s.setReal
+        with pytest.raises(FMICallException) as err:
+            setter([vr[name]], [value])
+        assert err.value.function in ("fmi2SetReal", "fmi2SetInteger")
+    finally:
+        s.freeInstance()
+    with pytest.raises(ConfigError, match=name):
+        FmuUnit("plant", path, {name: value})
 
 
 def test_benchmark_sets_are_the_printed_subsystems() -> None:
@@ -484,6 +518,26 @@ def test_benchmark_linearisation_is_the_printed_subsystem(fmus, key: str) -> Non
     w = BENCH[ch]["W"][i]
     dW = np.column_stack([w(e, 0.0) for e in np.eye(2)])  # W is linear in x
     np.testing.assert_allclose(lin.A, BENCH[ch]["A"][i] + dW, atol=1e-15)
+
+
+def test_benchmark_7_1_gives_the_printed_augmented_observer_model(fmus) -> None:
+    """Section 7.4: the PMI observer's (A_1, B_1, C_1) from subsystem 1's linear part.
+
+    The augmented state is [x_1; f'; f] (r = 2): the fault enters through B_1 (the
+    1 at (2,4)) and the integrator chain needs the 1 at (4,3) that the print
+    lacks (reading R7.1); everything else is as printed.
+    """
+    p = {**bench_sets()["7.1"]["parameters"], "W1s": 0.0, "W1c": 0.0, "W2s": 0.0, "W2c": 0.0}
+    lin = linearize_fmu(fmus["Benchmark"], parameters=p, outputs=("x1", "x2"), method="directional")
+    aug = np.zeros((4, 4))
+    aug[:2, :2] = lin.A
+    aug[:2, 3] = lin.columns(["u"]).ravel()
+    aug[3, 2] = 1.0  # R7.1
+    printed = np.array([[0, 1, 0, 0], [-2, 3, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], dtype=float)
+    printed[3, 2] = 1.0  # R7.1
+    np.testing.assert_array_equal(aug, printed)
+    np.testing.assert_array_equal(np.r_[lin.columns(["u"]).ravel(), 0, 0], [0, 1, 0, 0])  # printed B_1
+    np.testing.assert_array_equal(np.c_[lin.C, np.zeros((2, 2))], [[1, 0, 0, 0], [0, 1, 0, 0]])  # C_1
 
 
 # =========================================================================== FMU alone
@@ -731,7 +785,6 @@ def test_interconnected_cosimulation_matches_the_monolithic_model(system: str) -
     runs = {step: cosim(*make(step)[:2], stop, step, record) for step in (h, h / 2)}
     errors = [rel_err(runs[h], ref[::2]), rel_err(runs[h / 2], ref)]
     rich = (4 * runs[h / 2][::2] - runs[h]) / 3  # Richardson: cancels the h^2 term
-    print(system, errors, errors[0] / errors[1], rel_err(rich, ref[::2]))
     assert errors[0] < tol, (errors, tol)
     assert 3.0 < errors[0] / errors[1] < 5.0, errors  # second order: 2^2
     assert rel_err(rich, ref[::2]) < errors[1] / 4, (rel_err(rich, ref[::2]), errors)
