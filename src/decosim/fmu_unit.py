@@ -32,6 +32,7 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
@@ -151,6 +152,55 @@ def _cleanup() -> None:  # pragma: no cover - process exit
         shutil.rmtree(folder, ignore_errors=True)
 
 
+#: FMI 2.0 variable type -> port type (Enumeration travels as Integer).
+_PORT_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
+
+
+class _TypedPorts:
+    """Value references and ctypes buffers of a list of ports, split by FMI type.
+
+    ``real`` / ``int`` / ``bool`` are the positions of each type's ports in the
+    list; every type gets one ``fmi2Get*`` / ``fmi2Set*`` call with its own
+    value-reference array, built once.
+    """
+
+    def __init__(self, variables: Sequence[Any]) -> None:
+        kinds = [_PORT_TYPE[v.type] for v in variables]
+        pos = {t: np.array([i for i, k in enumerate(kinds) if k == t], dtype=np.intp) for t in _PORT_TYPES}
+        self.real, self.int, self.bool = pos["Real"], pos["Integer"], pos["Boolean"]
+        self.n_real = len(self.real)
+        self.all_real = self.n_real == len(variables)
+
+        def vrs(idx: np.ndarray) -> Any:
+            return (fmi2ValueReference * len(idx))(*[variables[i].valueReference for i in idx])
+
+        self.real_vr, self.real_val = vrs(self.real), (fmi2Real * self.n_real)()
+        self.real_np = np.ctypeslib.as_array(self.real_val) if self.n_real else np.zeros(0)
+        self.int_vr, self.int_val = vrs(self.int), (fmi2Integer * len(self.int))()
+        self.bool_vr, self.bool_val = vrs(self.bool), (fmi2Boolean * len(self.bool))()
+
+    def set_others(self, comp: Any, calls: Mapping[str, Any], values: np.ndarray) -> None:
+        """``fmi2SetInteger`` / ``fmi2SetBoolean`` of the non-Real ports from ``values``."""
+        if len(self.int):
+            self.int_val[:] = [round(v) for v in values[self.int]]
+            calls["set_int"](comp, self.int_vr, len(self.int), self.int_val)
+        if len(self.bool):
+            self.bool_val[:] = [1 if v != 0.0 else 0 for v in values[self.bool]]
+            calls["set_bool"](comp, self.bool_vr, len(self.bool), self.bool_val)
+
+    def get_others(self, comp: Any, calls: Mapping[str, Any], out: np.ndarray) -> None:
+        """``fmi2GetInteger`` / ``fmi2GetBoolean`` of the non-Real ports into ``out`` (float64)."""
+        if len(self.int):
+            calls["get_int"](comp, self.int_vr, len(self.int), self.int_val)
+            out[self.int] = self.int_val[:]
+        if len(self.bool):
+            calls["get_bool"](comp, self.bool_vr, len(self.bool), self.bool_val)
+            out[self.bool] = [1.0 if b else 0.0 for b in self.bool_val]
+
+
+_PORT_TYPES = ("Real", "Integer", "Boolean")
+
+
 class FmuUnit(Unit):
     """One instance of an FMI 2.0 CS FMU.
 
@@ -182,13 +232,15 @@ class FmuUnit(Unit):
         md = read_fmu(self.path, self.where)
         self.model_description = md
         self._vars = {v.name: v for v in md.modelVariables}
-        real_in = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
-        real_out = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-        self.inputs = tuple(v.name for v in real_in)
-        self.outputs = tuple(v.name for v in real_out)
+        ports = [v for v in md.modelVariables if v.type in _PORT_TYPE]
+        ins = [v for v in ports if v.causality == "input"]
+        outs = [v for v in ports if v.causality == "output"]
+        self.inputs = tuple(v.name for v in ins)
+        self.outputs = tuple(v.name for v in outs)
+        self.port_types = {v.name: _PORT_TYPE[v.type] for v in ins + outs if v.type != "Real"}
         deps: dict[str, tuple[str, ...]] = {}
         listed = {u.variable.name: u for u in md.outputs}
-        for v in real_out:
+        for v in outs:
             u = listed.get(v.name)
             if u is None or u.dependencies is None:
                 deps[v.name] = self.inputs  # FMI 2.0: no attribute = depends on all inputs
@@ -201,10 +253,15 @@ class FmuUnit(Unit):
         self.set_parameters(parameters or {})
         self._fmu: FMU2Slave | None = None
         self._initialized = False
-        self._out_vr = (fmi2ValueReference * len(real_out))(*[v.valueReference for v in real_out])
-        self._out_val = (fmi2Real * len(real_out))()
-        self._out_np = np.ctypeslib.as_array(self._out_val)
+        self._out = _TypedPorts([self._vars[n] for n in self.outputs])
+        self._out_np = np.zeros(len(self.outputs))
+        self._out_vr, self._out_val = self._out.real_vr, self._out.real_val
         self.bind(self.inputs)
+
+    @property
+    def real_only(self) -> bool:
+        """True if every input and output port is Real (what the native engine runs)."""
+        return not self.port_types
 
     # -- configuration -------------------------------------------------------------
     def set_parameters(self, values: Mapping[str, Any], where: str | None = None) -> None:
@@ -235,16 +292,19 @@ class FmuUnit(Unit):
         """Build the value-reference and value arrays of the connected inputs."""
         unknown = [n for n in inputs if n not in self.inputs]
         if unknown:
-            raise ConfigError(f"{self.where}: {unknown} are not Real inputs of {self.path.name}")
+            raise ConfigError(
+                f"{self.where}: {unknown} are not Real, Integer or Boolean inputs of {self.path.name}"
+            )
         self._bound = tuple(inputs)
+        self._in = _TypedPorts([self._vars[k] for k in inputs])
         n = len(inputs)
         self._in_n = n
-        self._in_vr = (fmi2ValueReference * n)(*[self._vars[k].valueReference for k in inputs])
-        self._in_val = (fmi2Real * n)()
-        self._in_np = np.ctypeslib.as_array(self._in_val) if n else np.zeros(0)
-        self._der_val = (fmi2Real * n)()
-        self._der_np = np.ctypeslib.as_array(self._der_val) if n else np.zeros(0)
-        self._der_order = (fmi2Integer * n)(*([1] * n))
+        self._in_vr, self._in_val = self._in.real_vr, self._in.real_val
+        self._in_np = np.ctypeslib.as_array(self._in_val) if self._in.n_real else np.zeros(0)
+        nr = self._in.n_real  # input derivatives: Real inputs only
+        self._der_val = (fmi2Real * nr)()
+        self._der_np = np.ctypeslib.as_array(self._der_val) if nr else np.zeros(0)
+        self._der_order = (fmi2Integer * nr)(*([1] * nr))
 
     # -- lifecycle -----------------------------------------------------------------
     def _fmu_says(self, mark: int) -> str:
@@ -294,32 +354,55 @@ class FmuUnit(Unit):
         self._initialized = True
         self._set = fmu.fmi2SetReal
         self._get = fmu.fmi2GetReal
+        self._typed_calls = {
+            "set_int": fmu.fmi2SetInteger, "get_int": fmu.fmi2GetInteger,
+            "set_bool": fmu.fmi2SetBoolean, "get_bool": fmu.fmi2GetBoolean,
+        }  # fmt: skip
         self._step = fmu.fmi2DoStep
         self._setder = fmu.fmi2SetRealInputDerivatives
         self._comp = fmu.component
 
     def set_inputs(self, values: np.ndarray) -> None:
-        """One ``fmi2SetReal`` of the bound inputs."""
-        if self._in_n:
-            self._in_np[:] = values
-            try:
+        """One ``fmi2SetReal`` of the bound inputs (plus one Set call per other type bound)."""
+        if not self._in_n:
+            return
+        ports = self._in
+        try:
+            if ports.all_real:
+                self._in_np[:] = values
                 self._set(self._comp, self._in_vr, self._in_n, self._in_val)
-            except FMICallException as exc:
-                raise FmuError(f"{self.where}: {exc}") from exc
+                return
+            if ports.n_real:
+                self._in_np[:] = values[ports.real]
+                self._set(self._comp, self._in_vr, ports.n_real, self._in_val)
+            ports.set_others(self._comp, self._typed_calls, values)
+        except FMICallException as exc:
+            raise FmuError(f"{self.where}: {exc}") from exc
 
     def set_input_derivatives(self, values: np.ndarray) -> None:
         """One ``fmi2SetRealInputDerivatives`` (order 1) of the bound inputs."""
-        if self._in_n:
-            self._der_np[:] = values
+        nr = self._in.n_real
+        if nr:
+            self._der_np[:] = values if self._in.all_real else values[self._in.real]
             try:
-                self._setder(self._comp, self._in_vr, self._in_n, self._der_order, self._der_val)
+                self._setder(self._comp, self._in_vr, nr, self._der_order, self._der_val)
             except FMICallException as exc:
                 raise FmuError(f"{self.where}: {exc}") from exc
 
     def get_outputs(self) -> np.ndarray:
-        """One ``fmi2GetReal`` of all Real outputs (a view; copy to keep)."""
+        """One ``fmi2GetReal`` of the Real outputs (plus one Get per other type), as float64.
+
+        Returns a view that the next call overwrites; copy to keep.
+        """
+        ports = self._out
         try:
-            self._get(self._comp, self._out_vr, len(self._out_np), self._out_val)
+            if ports.n_real:
+                self._get(self._comp, self._out_vr, ports.n_real, self._out_val)
+            if ports.all_real:
+                return ports.real_np
+            if ports.n_real:
+                self._out_np[ports.real] = ports.real_np
+            ports.get_others(self._comp, self._typed_calls, self._out_np)
         except FMICallException as exc:
             raise FmuError(f"{self.where}: {exc}") from exc
         return self._out_np

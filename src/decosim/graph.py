@@ -115,6 +115,15 @@ def build_graph(
             raise ConfigError(f"{c.where}.from: {_describe(by_name[si], sv, 'output')}")
         if dv not in by_name[di].inputs:
             raise ConfigError(f"{c.where}.to: {_describe(by_name[di], dv, 'input')}")
+        ts, td = by_name[si].port_type(sv), by_name[di].port_type(dv)
+        if ts != td:
+            raise ConfigError(
+                f"{c.where}: {c.src} is {ts} but {c.dst} is {td}; connect signals of the same type"
+            )
+        if ts != "Real" and (c.factor != 1.0 or c.offset != 0.0):
+            raise ConfigError(
+                f"{c.where}: factor and offset apply to Real signals only ({c.src} is {ts})"
+            )
         key = (di, dv)
         if key in into:
             raise ConfigError(

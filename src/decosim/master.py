@@ -483,12 +483,21 @@ class Master:
                 raise ConfigError(
                     f"{f.where or case.name}.target: {f.target} is an output; faults act on inputs"
                 )
+            var = f.target.split(".", 1)[1]
+            kind = graph.units[index[inst]].port_type(var)
+            if kind != "Real":
+                raise ConfigError(
+                    f"{f.where or case.name}.target: {f.target} is {kind}; faults act on Real inputs"
+                )
             fault_plans.append(FaultPlan(f, slot, index[inst]))
         # -- orders
         jacobi = self.scheme == "jacobi"
         first = list(dict.fromkeys(graph.visits))
         # Gauss-Seidel: sources (no connected inputs) first, then in resolution order
         first = [n for n in first if not graph.bound[n]] + [n for n in first if graph.bound[n]]
+        # units with no outputs (sinks) are never visited to resolve signals, but they
+        # must step too: after everything they read from
+        first += [u.name for u in graph.units if u.name not in first]
         step_names = [u.name for u in graph.units] if jacobi else first
         stepped_before = {name: set() if jacobi else set(step_names[:i]) for i, name in enumerate(step_names)}
         src_unit = np.empty(graph.size, dtype=object)
@@ -508,6 +517,7 @@ class Master:
                         by_name[src_unit[j]].continuous_outputs
                         and src_unit[j] not in case.disable
                         and (isl.start + k_) not in manipulated
+                        and u.port_type(graph.bound[u.name][k_]) == "Real"  # Integer/Boolean: held
                         for k_, j in enumerate(src)
                     ],
                     dtype=bool,

@@ -18,7 +18,12 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["PythonUnit", "Unit"]
+__all__ = ["PORT_TYPES", "PythonUnit", "Unit"]
+
+#: FMI 2.0 types a port (connected signal) may have. All travel as float64 in the
+#: master's buffer (Integer and Boolean values are exact there); String is for
+#: parameters only.
+PORT_TYPES = ("Real", "Integer", "Boolean")
 
 
 class Unit(ABC):
@@ -39,10 +44,14 @@ class Unit(ABC):
     interpolates_inputs : bool
         True if :meth:`set_input_derivatives` is supported (FMI 2.0
         ``canInterpolateInputs``).
+    port_types : dict of str to str
+        FMI type of each input and output that is not ``"Real"`` (one of
+        :data:`PORT_TYPES`); absent names are Real.
     """
 
     continuous_outputs: bool = True
     interpolates_inputs: bool = False
+    port_types: Mapping[str, str] = {}  # read-only default: every port Real
 
     name: str
     inputs: tuple[str, ...]
@@ -74,6 +83,10 @@ class Unit(ABC):
 
     def terminate(self) -> None:  # noqa: B027 - optional hook
         """Release resources; called once, also after a failure."""
+
+    def port_type(self, var: str) -> str:
+        """FMI type of input or output ``var`` (``"Real"`` unless :attr:`port_types` says otherwise)."""
+        return self.port_types.get(var, "Real")
 
     @property
     def has_feedthrough(self) -> bool:

@@ -243,6 +243,9 @@ def unsupported(plan: RunPlan) -> str | None:
         u = up.unit
         kind = type(u)
         if kind is FmuUnit:
+            if not u.real_only:
+                kinds = sorted(set(u.port_types.values()))
+                return f"unit {u.name!r} has {' and '.join(kinds)} ports (native: Real signals only)"
             fmu = u._fmu
             if fmu is not None:
                 for fn in ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep", "fmi2SetRealInputDerivatives"):

@@ -1,0 +1,164 @@
+"""Every FMI 2.0 port type and every unit stepped (issue 9).
+
+The test FMUs are made by another exporter than ours (pythonfmu, from PyPI, no
+compiler): a source with only Integer and Boolean outputs and a sink with only
+inputs and a String parameter.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from decosim.errors import ConfigError
+from decosim.fmu_unit import FmuUnit
+from decosim.master import Master
+from decosim.records import RecordUnit, load_record
+from decosim.system import CaseSpec, ConnectionSpec, FaultSpec
+
+HERE = Path(__file__).parent / "fmus_py"
+H = 0.01
+STOP = 0.2
+
+
+@pytest.fixture(scope="module")
+def pyfmus(tmp_path_factory) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("pyfmus")
+    fmus = {}
+    for name in ("Counter", "Sink"):
+        subprocess.run(
+            [sys.executable, "-m", "pythonfmu", "build", "-f", str(HERE / f"{name}.py"), "-d", str(out)],
+            check=True,
+            capture_output=True,
+        )
+        fmus[name] = out / f"{name}.fmu"
+    return fmus
+
+
+@pytest.fixture()
+def ramp(tmp_path) -> RecordUnit:
+    csv = tmp_path / "ramp.csv"
+    csv.write_text("time,value\n0,0\n10,10\n")
+    return RecordUnit("ramp", load_record(str(csv)), H)
+
+
+def _system(pyfmus, ramp, log: Path, start_n: int = 3):
+    counter = FmuUnit("counter", pyfmus["Counter"], {"start_n": start_n})
+    sink = FmuUnit("sink", pyfmus["Sink"], {"log_path": str(log)})
+    cons = [
+        ConnectionSpec("counter.n", "sink.k", where="c1"),
+        ConnectionSpec("counter.odd", "sink.b", where="c2"),
+        ConnectionSpec("ramp.value", "sink.u", where="c3"),
+    ]
+    return [counter, sink, ramp], cons
+
+
+def _log(path: Path) -> np.ndarray:
+    return np.array([[float(x) for x in line.split()] for line in path.read_text().splitlines()])
+
+
+def test_port_types_come_from_the_model_description(pyfmus):
+    c = FmuUnit("c", pyfmus["Counter"])
+    s = FmuUnit("s", pyfmus["Sink"])
+    assert c.outputs == ("n", "odd") and c.inputs == ()
+    assert c.port_type("n") == "Integer" and c.port_type("odd") == "Boolean"
+    assert s.inputs == ("u", "k", "b") and s.outputs == ()
+    assert not c.real_only and not s.real_only
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_sources_and_sinks_step_with_typed_signals(pyfmus, ramp, tmp_path, scheme):
+    log = tmp_path / f"{scheme}.log"
+    units, cons = _system(pyfmus, ramp, log)
+    with Master(units, cons, H, scheme, engine="auto") as m:
+        res = m.run(STOP)
+    n_steps = round(STOP / H)
+    # the counter: Integer and Boolean outputs recorded exactly at every point
+    np.testing.assert_array_equal(res["counter.n"], 3 + np.arange(n_steps + 1))
+    np.testing.assert_array_equal(res["counter.odd"], (3 + np.arange(n_steps + 1)) % 2)
+    # the sink was stepped at every communication point, with typed inputs
+    got = _log(log)
+    assert got.shape == (n_steps, 4)
+    t = np.arange(n_steps) * H
+    np.testing.assert_allclose(got[:, 0], t, rtol=0, atol=1e-12)
+    # Gauss-Seidel: the sink steps after the counter and sees its value at t_k+1;
+    # Jacobi: every unit steps with the values of t_k
+    n_seen = 3 + np.arange(n_steps) + (1 if scheme == "gauss-seidel" else 0)
+    np.testing.assert_array_equal(got[:, 2], n_seen)
+    np.testing.assert_array_equal(got[:, 3], n_seen % 2)
+    # the Real input is the ramp, zero-order hold at t_k (pythonfmu cannot interpolate inputs)
+    u_seen = t + (H if scheme == "gauss-seidel" else 0.0)
+    np.testing.assert_allclose(got[:, 1], u_seen, rtol=1e-12, atol=1e-12)
+
+
+def test_counter_equals_fmpy_simulate_fmu(pyfmus, ramp, tmp_path):
+    from fmpy import simulate_fmu
+
+    units, cons = _system(pyfmus, ramp, tmp_path / "x.log", start_n=5)
+    with Master(units, cons, H, "gauss-seidel") as m:
+        res = m.run(STOP)
+    ref = simulate_fmu(
+        str(pyfmus["Counter"]),
+        stop_time=STOP,
+        step_size=H,
+        output_interval=H,
+        start_values={"start_n": 5},
+        output=["n", "odd"],
+    )
+    assert len(ref) == len(res.time)
+    np.testing.assert_array_equal(res["counter.n"], ref["n"])
+    np.testing.assert_array_equal(res["counter.odd"], ref["odd"].astype(float))
+
+
+def test_native_engine_says_why_it_cannot_run_typed_ports(pyfmus, ramp, tmp_path):
+    units, cons = _system(pyfmus, ramp, tmp_path / "n.log")
+    with Master(units, cons, H, "gauss-seidel", engine="native") as m, pytest.raises(ConfigError) as err:
+        m.run(STOP)
+    assert "Boolean and Integer ports" in str(err.value)
+
+
+def test_connection_types_must_match(pyfmus, ramp, tmp_path):
+    units, _ = _system(pyfmus, ramp, tmp_path / "t.log")
+    bad = [ConnectionSpec("ramp.value", "sink.k", where="sys.toml: connections[0]")]
+    with pytest.raises(ConfigError, match=r"connections\[0\]: ramp.value is Real but sink.k is Integer"):
+        Master(units, bad, H)
+    scaled = [ConnectionSpec("counter.n", "sink.k", factor=2.0, where="sys.toml: connections[1]")]
+    with pytest.raises(ConfigError, match="factor and offset apply to Real signals only"):
+        Master(units, scaled, H)
+
+
+def test_faults_act_on_real_inputs_only(pyfmus, ramp, tmp_path):
+    units, cons = _system(pyfmus, ramp, tmp_path / "f.log")
+    fault = FaultSpec("sink.k", "step", K=0.5, where="sys.toml: faults[0]")
+    with (
+        Master(units, cons, H) as m,
+        pytest.raises(ConfigError, match=r"sink\.k is Integer; faults act on Real"),
+    ):
+        m.check_case(STOP, CaseSpec("c"), (fault,))
+
+
+def test_a_python_sink_is_stepped_under_gauss_seidel(ramp):
+    from decosim.units import PythonUnit
+
+    class Sink(PythonUnit):
+        inputs, outputs, feedthrough = ("u",), (), {}  # noqa: RUF012
+
+        def __init__(self):
+            super().__init__("psink")
+            self.seen: list[tuple[float, float]] = []
+
+        def output(self, t, u):
+            return np.zeros(0)
+
+        def update(self, t, h, u):
+            self.seen.append((t, float(u[0])))
+
+    sink = Sink()
+    with Master([ramp, sink], [ConnectionSpec("ramp.value", "psink.u")], H, "gauss-seidel") as m:
+        m.run(STOP)
+    assert len(sink.seen) == round(STOP / H)
+    np.testing.assert_allclose([u for _, u in sink.seen], [t for t, _ in sink.seen], atol=1e-12)
