@@ -800,3 +800,24 @@ def test_malformed_gains_from_file(tmp_path: Path, floor_fmu: Path) -> None:
         with pytest.raises(ConfigError) as info:
             assemble(load_system(path))
         assert "components[3] (ctrl1).gains_from" in str(info.value) and fragment in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "fragment"),
+    [
+        ("states", ["x", "vel"], "components[3] (ctrl1).states: expected outputs of floor1 (x, v, f, drift), "
+         "got 'vel'"),
+        ("input", "uu", "components[3] (ctrl1).input: expected inputs of floor1"),
+        ("disturbance", ["ag", "wind"], "components[3] (ctrl1).disturbance: expected inputs of floor1"),
+        ("design", "9-9", "components[3] (ctrl1).design: unknown algorithm '9-9'"),
+    ],
+)
+def test_ismc_ports_and_design_are_checked_at_assembly(
+    tmp_path: Path, floor_fmu: Path, field: str, value: Any, fragment: str
+) -> None:
+    t = building_system(2, stop=0.01, cases="nominal")
+    t["components"][3][field] = value
+    with pytest.raises(ConfigError) as info:
+        assemble(load_system(write(tmp_path, t, name="tower.toml")))
+    assert str(info.value).startswith(str(tmp_path / "tower.toml"))
+    assert fragment in str(info.value)

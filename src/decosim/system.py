@@ -761,7 +761,7 @@ def load_system(path: str | Path) -> SystemSpec:
         any field is wrong.
     """
     if not isinstance(path, (str, Path)):
-        raise ConfigError(f"system file: expected a path, got {type(path).__name__}")
+        raise ConfigError(f"system file: expected a path (str or Path), got {path!r}")
     path = Path(path)
     try:
         blob = path.read_bytes()

@@ -37,7 +37,7 @@ import numpy as np
 from pydantic import AfterValidator, Discriminator, Field, Tag, model_validator
 from pydantic_core import PydanticCustomError
 
-from decosim.errors import ConfigError
+from decosim.errors import ConfigError, FmuError
 from decosim.kinds._base import (
     BuildContext,
     ComponentName,
@@ -281,16 +281,25 @@ def _nominal(spec: IsmcSpec, units: Mapping[str, Any]) -> _Nominal:
     plant = units.get(spec.plant)
     if not isinstance(plant, FmuUnit):
         raise ConfigError(f"{w}.plant: expected an fmu component, got {spec.plant!r}")
-    for n in (*spec.input, *spec.disturbance):
-        if n not in plant.inputs:
-            raise ConfigError(
-                f"{w}: {n!r} is not an input of {plant.name} (inputs: {', '.join(plant.inputs)})"
-                + did_you_mean(n, plant.inputs)
-            )
+    for fld, names, ports, what in (
+        ("states", spec.states, plant.outputs, "outputs"),
+        ("input", spec.input, plant.inputs, "inputs"),
+        ("disturbance", spec.disturbance, plant.inputs, "inputs"),
+    ):
+        for n in names:
+            if n not in ports:
+                raise ConfigError(
+                    f"{w}.{fld}: expected {what} of {plant.name} ({', '.join(ports)}), got {n!r}"
+                    + did_you_mean(n, ports)
+                )
     check_parameters(plant.model_description, spec.linearize_parameters, f"{w}.linearize_parameters")
     params = {**plant.parameters, **spec.linearize_parameters}
     inputs = (*spec.input, *spec.disturbance)
-    lm = linearize_fmu(plant.path, states=spec.states, inputs=inputs, parameters=params)
+    try:
+        lm = linearize_fmu(plant.path, states=spec.states, inputs=inputs, parameters=params)
+    except (ConfigError, FmuError) as exc:  # name the system file and the controller
+        kind = ConfigError if isinstance(exc, ConfigError) else FmuError
+        raise kind(f"{w}.plant: linearising {plant.name}: {exc}") from exc
     B = lm.columns(spec.input)
     E = lm.columns(spec.disturbance) if spec.disturbance else None
     record: dict[str, Any] = {"plant": plant.name, "A": lm.A.tolist(), "B": B.tolist()}
@@ -438,7 +447,7 @@ def _design_gains(noms: list[_Nominal], ctx: BuildContext, known_model: Any = No
                 gains[spec.name] = k.reshape(m, n)
             except ValueError as exc:
                 raise ConfigError(
-                    f"{w}.gains_from: expected a {m}x{n} gain 'k', got shape {k.shape}"
+                    f"{w}.gains_from: expected a {m}x{n} gain 'k' in {spec.gains_from}, got shape {k.shape}"
                 ) from exc
             nm.record["design"] = {"algorithm": "file", "file": str(spec.gains_from)}
         else:
