@@ -794,7 +794,7 @@ def test_malformed_gains_from_file(tmp_path: Path, floor_fmu: Path) -> None:
         ("[1, 2", "is not a JSON file"),
         ("[1, 2]", "expected a gain 'k' for controller 'ctrl1'"),
         ('{"ctrl1": {"k": "abc"}}', "expected a numeric matrix 'k'"),
-        ('{"ctrl1": {"k": [[1.0, 2.0, 3.0]]}}', "expected a 1x2 gain 'k', got shape (1, 3)"),
+        ('{"ctrl1": {"k": [[1.0, 2.0, 3.0]]}}', "expected a 1x2 gain 'k' in g.json, got shape (1, 3)"),
     ]:
         (tmp_path / "g.json").write_text(content)
         with pytest.raises(ConfigError) as info:
