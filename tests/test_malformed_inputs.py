@@ -179,8 +179,13 @@ def system_row(
     code: int = 2,
     extra: tuple[str, ...] = (),
     sub: bool = False,
+    file: bool = True,
 ) -> Row:
-    """A row that breaks the base system with ``edit(table)`` and runs it."""
+    """A row that breaks the base system with ``edit(table)`` and runs it.
+
+    The message must name the system file unless ``file`` is False (an error
+    found when the units are wired, which names the signal and the field).
+    """
 
     def setup(tmp: Path) -> list[str]:
         if files is not None:
@@ -191,7 +196,7 @@ def system_row(
         path.write_text(to_toml(table))
         return run_argv(tmp, path, *extra)
 
-    return Row(id, setup, code, ("system.toml", *fragments), subprocess=sub)
+    return Row(id, setup, code, ("system.toml", *fragments) if file else fragments, subprocess=sub)
 
 
 def text_row(
@@ -503,7 +508,7 @@ ROWS: list[Row] = [
     gains_row("gains-missing-file", None, ("gains.json",)),
     gains_row("gains-a-list", "[1, 2, 3]", ("gains.json",)),
     gains_row("gains-no-k", json.dumps({"ctrl1": {"K": [[1, 2]]}}), ("gains.json",)),
-    gains_row("gains-k-wrong-shape", json.dumps({"ctrl1": {"k": [1, 2, 3]}}), ("gains.json",)),
+    gains_row("gains-k-wrong-shape", json.dumps({"ctrl1": {"k": [1, 2, 3]}}), ("1x2",)),
     gains_row("gains-k-strings", json.dumps({"ctrl1": {"k": [["a", "b"]]}}), ("gains.json",)),
     gains_row("gains-subsystems-wrong", json.dumps({"subsystems": {"floor1": 5}}), ("gains.json",)),
     # -- connections ------------------------------------------------------------------
@@ -520,7 +525,12 @@ ROWS: list[Row] = [
     ),
     # -- recorded signals -------------------------------------------------------------
     system_row("record-signals-string", setting("record.signals", "floor1.x"), ("signals",)),
-    system_row("record-signal-unknown", setting("record.signals", ["floor1.nope"]), ("floor1.nope",)),
+    system_row(
+        "record-signal-unknown",
+        setting("record.signals", ["floor1.nope"]),
+        ("record", "floor1.nope"),
+        file=False,
+    ),
     system_row("record-signal-malformed", setting("record.signals", ["floor1"]), ("signals",)),
     # -- faults and cases -------------------------------------------------------------
     system_row("fault-target-unknown", fault(target="floor9.u"), ("broken", "floor9")),
@@ -538,7 +548,14 @@ ROWS: list[Row] = [
         controllers=True,
     ),
     system_row("fault-noise-empty", fault(kind="noise", K=None, low=1.0, high=1.0), ("broken", "high")),
-    system_row("case-name-slash", case(name="a/b"), ("a/b",)),
+    system_row(
+        "case-names-same-file-name",
+        lambda t: t["cases"].extend([{"name": "a/b"}, {"name": "a-b"}]),
+        ("a/b", "a-b"),
+    ),
+    system_row("case-name-no-letters", case(name="/.."), ("cases[0]", "name")),
+    system_row("case-name-control-char", case(name="a\tb"), ("cases[0]", "name")),
+    system_row("system-name-slash", setting("name", "a/b"), ("name", "a/b")),
     system_row(
         "case-names-duplicate",
         lambda t: t["cases"].extend([{"name": "twice"}, {"name": "twice"}]),
@@ -698,7 +715,7 @@ ROWS: list[Row] = [
     cli_row("no-command", [], 2, ("COMMAND",)),
     cli_row("unknown-option", ["examples", "--frob"], 2, ("--frob",)),
     # -- the public API ---------------------------------------------------------------
-    api_row("api-run-system-int", lambda t: _run_system(t, 42), ConfigError, ("42",)),
+    api_row("api-run-system-int", lambda t: _run_system(t, 42), ConfigError, ("run_system", "int")),
     api_row(
         "api-run-system-missing-path",
         lambda t: _run_system(t, t / "absent.toml"),
@@ -714,7 +731,7 @@ ROWS: list[Row] = [
         ConfigError,
         ("colour",),
     ),
-    api_row("api-load-system-int", lambda t: __import__("decosim").load_system(42), ConfigError, ("42",)),
+    api_row("api-load-system-int", lambda t: __import__("decosim").load_system(42), ConfigError, ("int",)),
     api_row(
         "api-parse-system-string", lambda t: __import__("decosim").parse_system("name = 1"), ConfigError, ()
     ),
@@ -785,7 +802,10 @@ AWAITING = {
     "fault-target-unconnected",
     "fault-start-nan",
     "fault-seed-negative",
-    "case-name-slash",
+    "case-names-same-file-name",
+    "case-name-no-letters",
+    "case-name-control-char",
+    "system-name-slash",
     "case-names-duplicate",
     "case-param-unknown",
     "case-param-type",

@@ -84,6 +84,7 @@ def linearize_fmu(
     h: float = 1e-4,
     delta: float = 1e-6,
     method: str = "auto",
+    where: str = "",
 ) -> LinearModel:
     """Linearise an FMI 2.0 CS FMU by central differences of its step map.
 
@@ -110,26 +111,38 @@ def linearize_fmu(
         differentiable (e.g. ``sign(x)`` at ``x = 0``: the directional
         derivative takes its derivative as 0, differences see the jump).
 
+    where : str
+        Where the FMU was named (``"system.toml: components[4] (ctrl1)"``); put in
+        front of every error message.
+
     Returns
     -------
     LinearModel
+
+    Raises
+    ------
+    ConfigError
+        A state, input, output or parameter the FMU does not have.
+    FmuError
+        The FMU cannot be read, loaded or instantiated, or an FMI call failed.
     """
     from decosim.fmu_unit import _FmuLog, load_slave
     from decosim.fmus.inspect import read_fmu
 
     path = Path(path)
-    md = read_fmu(path, "linearize")
+    pre = f"{where}: " if where else ""
+    md = read_fmu(path, f"{where}: linearize" if where else "linearize")
     by_name = {v.name: v for v in md.modelVariables}
     states = tuple(states) if states is not None else state_names(md)
     if not states:
-        raise ConfigError(f"{path}: no states given and none declared in ModelStructure/Derivatives")
+        raise ConfigError(f"{pre}{path}: no states given and none declared in ModelStructure/Derivatives")
     if inputs is None:
         inputs = tuple(v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real")
     inputs = tuple(inputs)
     outputs = tuple(outputs)
     for name in (*states, *inputs, *outputs, *(parameters or {})):
         if name not in by_name:
-            raise ConfigError(f"{path}: linearize: no variable {name!r}")
+            raise ConfigError(f"{pre}{path}: linearize: no variable {name!r}")
     op = dict(operating_point or {})
     x0 = np.array([op.get(s, by_name[s].start or 0.0) for s in states], dtype=float)
     u0 = np.array([op.get(i, by_name[i].start or 0.0) for i in inputs], dtype=float)
@@ -141,13 +154,13 @@ def linearize_fmu(
     }
     can_dd = bool(md.coSimulation.providesDirectionalDerivative) and all(s_ in ders for s_ in states)
     if method not in ("auto", "directional", "differences"):
-        raise ConfigError(f"linearize: method must be auto, directional or differences, got {method!r}")
+        raise ConfigError(f"{pre}linearize: method must be auto, directional or differences, got {method!r}")
     if method == "directional" and not can_dd:
-        raise ConfigError(f"{path}: the FMU provides no directional derivatives for states {states}")
+        raise ConfigError(f"{pre}{path}: the FMU provides no directional derivatives for states {states}")
     use_dd = can_dd and method != "differences"
 
     log = _FmuLog()  # alive as long as the instance: it holds the callbacks
-    fmu = load_slave(path, md, "linearize", "linearize", log)
+    fmu = load_slave(path, md, "linearize", f"{where}: linearize" if where else "linearize", log)
     vr = {n: by_name[n].valueReference for n in by_name}
     try:
         first = True
@@ -184,7 +197,7 @@ def linearize_fmu(
             phi[:, j] = (xp - xm) / (2 * d)
             cd[:, j] = (yp - ym) / (2 * d)
     except FMICallException as exc:
-        raise FmuError(f"{path}: linearize: {exc}") from exc
+        raise FmuError(f"{pre}{path}: linearize: {exc}") from exc
     finally:
         with contextlib.suppress(FMICallException):
             fmu.terminate()
