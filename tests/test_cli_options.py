@@ -152,3 +152,22 @@ def test_campaign_registers_its_subcommands(
     assert main(["campaign", "c.toml"]) == 0
     assert capsys.readouterr().out.strip() == "campaign c.toml"
     assert len(registered) == 1
+
+
+def test_run_options_for_recording_and_the_coupling_check(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    seen = _capture_run(monkeypatch)
+    argv = ["run", "building-quick", "--out", str(tmp_path / "o"), "--no-figures"]
+    with pytest.raises(_Captured):
+        main([*argv, "--every", "10", "--float32", "--no-coupling-check"])
+    system = seen["system"]
+    assert system.record_every == 10
+    assert system.record_precision == "float32"
+    assert system.coupling_check is False
+    assert seen["figures"] is False
+    # without the options: the system file's values
+    with pytest.raises(_Captured):
+        main(argv)
+    system = seen["system"]
+    assert (system.record_every, system.record_precision, system.coupling_check) == (1, "float64", True)
