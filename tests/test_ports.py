@@ -18,7 +18,7 @@ from decosim.errors import ConfigError
 from decosim.fmu_unit import FmuUnit
 from decosim.master import Master
 from decosim.records import RecordUnit, load_record
-from decosim.system import CaseSpec, ConnectionSpec, FaultSpec
+from decosim.system import CaseSpec, ConnectionSpec, FaultSpec, parse_system
 
 HERE = Path(__file__).parent / "fmus_py"
 H = 0.01
@@ -145,7 +145,7 @@ def test_a_python_sink_is_stepped_under_gauss_seidel(ramp):
     from decosim.units import PythonUnit
 
     class Sink(PythonUnit):
-        inputs, outputs, feedthrough = ("u",), (), {}  # noqa: RUF012
+        inputs, outputs, feedthrough = ("u",), (), {}
 
         def __init__(self):
             super().__init__("psink")
@@ -162,3 +162,114 @@ def test_a_python_sink_is_stepped_under_gauss_seidel(ramp):
         m.run(STOP)
     assert len(sink.seen) == round(STOP / H)
     np.testing.assert_allclose([u for _, u in sink.seen], [t for t, _ in sink.seen], atol=1e-12)
+
+
+# ------------------------------------------------------------------ port maps
+STOREY_PORTS = {
+    "x": "pos",
+    "v": "vel",
+    "f": "force",
+    "drift": "interstorey",
+    "x_below": "pos_below",
+    "v_below": "vel_below",
+    "x_above": "pos_above",
+    "v_above": "vel_above",
+    "f_above": "force_above",
+    "ag": "ground_acc",
+    "u": "command",
+    "m": "mass",
+    "k": "k_below",
+    "c": "c_below",
+    "k_above": "k_up",
+    "c_above": "c_up",
+    "damper_mode": "mode",
+    "k0": "kd",
+    "c0": "cd",
+    "alpha0": "alpha",
+    "h0": "gain",
+    "c1": "cv",
+    "k1": "kv",
+    "beta": "bet",
+    "rho0": "r0",
+    "rho1": "r1",
+}
+
+
+@pytest.fixture(scope="module")
+def storey(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("storey")
+    subprocess.run(
+        [sys.executable, "-m", "pythonfmu", "build", "-f", str(HERE / "Storey.py"), "-d", str(out)],
+        check=True,
+        capture_output=True,
+    )
+    return out / "Storey.fmu"
+
+
+def _buildings(storey: Path, inputs: str):
+    from decosim.building import building_system
+
+    table = building_system(3, stop=4.0, name="swap")
+    table["simulation"]["inputs"] = inputs
+    table["cases"] = [c for c in table["cases"] if c["name"] in ("passive", "semi-active")]
+    ours = parse_system(table)
+    swapped = dict(table, components=[dict(c) for c in table["components"]])
+    floor2 = next(c for c in swapped["components"] if c["name"] == "floor2")
+    floor2.update(fmu=str(storey), ports=STOREY_PORTS)
+    return ours, parse_system(swapped)
+
+
+def _run_all(system):
+    from decosim.assembly import assemble
+
+    asm = assemble(system)
+    out = {}
+    with Master(
+        asm.units,
+        system.connections,
+        system.step,
+        system.scheme,
+        system.record,
+        system.inputs,
+        engine="python",
+    ) as m:
+        for case in system.cases:
+            out[case.name] = m.run(system.stop, case, system.faults)
+    return asm, out
+
+
+@pytest.mark.slow
+def test_third_party_floor_through_a_port_map_replaces_floor_2(storey):
+    """A pythonfmu storey with other names, mapped by ``ports``, in place of our floor 2.
+
+    With held inputs (``inputs = "hold"``) both FMUs integrate the same equations
+    with one RK4 step per communication step, so the passive buildings agree to
+    rounding (1e-9 of the peak drift). The ISMC of floor 2 is designed from the
+    pythonfmu storey's own linearisation, by central differences (it has no
+    directional derivatives; ours are exact), whose A agrees to about 1e-6: the
+    LMI gain and the command differ a little, and the semi-active drifts agree
+    within the 4e-4 of the chapter 3 co-simulation reference test. With our
+    default input interpolation our floor interpolates its inputs and the
+    pythonfmu storey (no ``canInterpolateInputs``) holds them: the first-order
+    coupling error of a zero-order hold (1.3 % on floor 1 measured, the size the
+    README gives for hold coupling), so the like-for-like comparison is the held one.
+    """
+    tolerance = {("hold", "passive"): 1e-9, ("hold", "semi-active"): 4e-4}
+    for inputs in ("hold", "linear"):
+        ours, swapped = _buildings(storey, inputs)
+        asm_a, a = _run_all(ours)
+        asm_b, b = _run_all(swapped)
+        # the swapped floor's LMI design used its own linearisation, which equals ours
+        np.testing.assert_allclose(asm_b.designs["ctrl2"]["A"], asm_a.designs["ctrl2"]["A"], rtol=1e-6)
+        for case in a:
+            for fl in ("floor1", "floor2", "floor3"):
+                ref = a[case][f"{fl}.drift"]
+                err = np.max(np.abs(b[case][f"{fl}.drift"] - ref)) / np.max(np.abs(ref))
+                assert err < tolerance.get((inputs, case), 2e-2), (inputs, case, fl, err)
+
+
+def test_port_map_errors_name_the_field(storey):
+    with pytest.raises(ConfigError, match=r"floor2\.ports: x = 'position': Storey\.fmu has no variable"):
+        FmuUnit("floor2", storey, where="floor2", port_map={"x": "position"})
+    with pytest.raises(ConfigError, match="mapped from more than one name"):
+        FmuUnit("floor2", storey, where="floor2", port_map={"x": "pos", "y": "pos"})

@@ -223,6 +223,7 @@ class FmuUnit(Unit):
         path: str | Path,
         parameters: Mapping[str, Any] | None = None,
         where: str = "",
+        port_map: Mapping[str, str] | None = None,
     ) -> None:
         from decosim.fmus.inspect import read_fmu
 
@@ -231,21 +232,23 @@ class FmuUnit(Unit):
         self.where = where or name
         md = read_fmu(self.path, self.where)
         self.model_description = md
-        self._vars = {v.name: v for v in md.modelVariables}
-        ports = [v for v in md.modelVariables if v.type in _PORT_TYPE]
-        ins = [v for v in ports if v.causality == "input"]
-        outs = [v for v in ports if v.causality == "output"]
-        self.inputs = tuple(v.name for v in ins)
-        self.outputs = tuple(v.name for v in outs)
-        self.port_types = {v.name: _PORT_TYPE[v.type] for v in ins + outs if v.type != "Real"}
+        self.port_map = self._check_port_map(md, port_map or {})
+        role = {var: r for r, var in self.port_map.items()}  # FMU name -> the name decosim uses
+        self._vars = {role.get(v.name, v.name): v for v in md.modelVariables}
+        ports = [(n, v) for n, v in self._vars.items() if v.type in _PORT_TYPE]
+        ins = [(n, v) for n, v in ports if v.causality == "input"]
+        outs = [(n, v) for n, v in ports if v.causality == "output"]
+        self.inputs = tuple(n for n, _ in ins)
+        self.outputs = tuple(n for n, _ in outs)
+        self.port_types = {n: _PORT_TYPE[v.type] for n, v in ins + outs if v.type != "Real"}
         deps: dict[str, tuple[str, ...]] = {}
         listed = {u.variable.name: u for u in md.outputs}
-        for v in outs:
+        for n, v in outs:
             u = listed.get(v.name)
             if u is None or u.dependencies is None:
-                deps[v.name] = self.inputs  # FMI 2.0: no attribute = depends on all inputs
+                deps[n] = self.inputs  # FMI 2.0: no attribute = depends on all inputs
             else:
-                deps[v.name] = tuple(d.name for d in u.dependencies if d.causality == "input")
+                deps[n] = tuple(role.get(d.name, d.name) for d in u.dependencies if d.causality == "input")
         self.feedthrough = deps
         self.interpolates_inputs = bool(md.coSimulation.canInterpolateInputs)
         self.parameters: dict[str, Any] = {}
@@ -257,6 +260,70 @@ class FmuUnit(Unit):
         self._out_np = np.zeros(len(self.outputs))
         self._out_vr, self._out_val = self._out.real_vr, self._out.real_val
         self.bind(self.inputs)
+
+    def _check_port_map(self, md: Any, port_map: Mapping[str, str]) -> dict[str, str]:
+        """``role -> FMU variable``: every variable exists, once, and no role hides another variable."""
+        names = {v.name for v in md.modelVariables}
+        problems = []
+        for r, var in port_map.items():
+            if var not in names:
+                from decosim.kinds._base import did_you_mean
+
+                hint = did_you_mean(var, names)
+                problems.append(f"{r} = {var!r}: {self.path.name} has no variable {var!r}{hint}")
+            elif r != var and r in names and r not in port_map.values():
+                problems.append(f"{r} = {var!r}: {r!r} is already a variable of {self.path.name}; map it too")
+        dup = sorted({v for v in port_map.values() if list(port_map.values()).count(v) > 1})
+        if dup:
+            problems.append(f"{', '.join(dup)}: mapped from more than one name")
+        if problems:
+            raise ConfigError("\n".join(f"{self.where}.ports: {p}" for p in problems))
+        return dict(port_map)
+
+    def fmu_name(self, name: str) -> str:
+        """The FMU's own name of variable ``name`` (different only under a port map)."""
+        return self.port_map.get(name, name)
+
+    def _to_fmu(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        return {self.fmu_name(k): v for k, v in values.items()}
+
+    def linearize(
+        self,
+        states: Sequence[str] | None = None,
+        inputs: Sequence[str] | None = None,
+        outputs: Sequence[str] = (),
+        parameters: Mapping[str, Any] | None = None,
+    ):
+        """This FMU's own linearisation (:func:`~decosim.linearize.linearize_fmu`), in decosim's names.
+
+        ``inputs`` default to the Real inputs; names (and the returned model's
+        ``states``, ``inputs``, ``outputs``) are the port-mapped ones.
+        """
+        import dataclasses
+
+        from decosim.linearize import linearize_fmu, state_names
+
+        role = {var: r for r, var in self.port_map.items()}
+        if inputs is None:
+            inputs = [n for n in self.inputs if self.port_type(n) == "Real"]
+        st = None if states is None else [self.fmu_name(n) for n in states]
+        lm = linearize_fmu(
+            self.path,
+            states=st if st is not None else state_names(self.model_description),
+            inputs=[self.fmu_name(n) for n in inputs],
+            outputs=[self.fmu_name(n) for n in outputs],
+            parameters=self._to_fmu({**self.parameters, **(parameters or {})}),
+        )
+        def back(names: Sequence[str]) -> tuple[str, ...]:
+            return tuple(role.get(n, n) for n in names)
+
+        return dataclasses.replace(
+            lm, states=back(lm.states), inputs=back(lm.inputs), outputs=back(lm.outputs)
+        )
+
+    def check_parameters(self, values: Mapping[str, Any], where: str | None = None) -> None:
+        """:func:`~decosim.fmu_params.check_parameters` of ``values`` given in decosim's names."""
+        check_parameters(self.model_description, self._to_fmu(values), where or self.where)
 
     @property
     def real_only(self) -> bool:
@@ -281,7 +348,7 @@ class FmuUnit(Unit):
             value outside the declared min/max (:func:`~decosim.fmu_params.check_parameters`);
             nothing is stored then.
         """
-        check_parameters(self.model_description, values, where or self.where)
+        self.check_parameters(values, where)
         self.parameters.update(values)
 
     def parameter_names(self) -> list[str]:

@@ -23,7 +23,7 @@ import numpy as np
 
 from decosim.design.model import InterconnectedModel, SubsystemModel
 from decosim.errors import AlgebraicLoopError, ConfigError
-from decosim.linearize import LinearModel, linearize_fmu, state_names
+from decosim.linearize import LinearModel
 from decosim.system import SystemSpec
 
 __all__ = ["LinearSystem", "linear_system"]
@@ -115,12 +115,8 @@ def linear_system(
     plants = [u for u in units.values() if isinstance(u, FmuUnit)]
     models: dict[str, LinearModel] = {}
     for u in plants:
-        params = dict(u.parameters)
-        params.update((overrides or {}).get(u.name, {}))
-        st = state_names(u.model_description)
-        models[u.name] = linearize_fmu(
-            u.path, states=st, inputs=u.inputs, outputs=u.outputs, parameters=params
-        )
+        real = [n for n in u.outputs if u.port_type(n) == "Real"]
+        models[u.name] = u.linearize(outputs=real, parameters=(overrides or {}).get(u.name, {}))
     states = tuple(f"{p}.{s}" for p, m in models.items() for s in m.states)
     outs = tuple(f"{p}.{o}" for p, m in models.items() for o in m.outputs)
     ins_all = tuple(f"{p}.{i}" for p, m in models.items() for i in m.inputs)

@@ -20,7 +20,7 @@ from pydantic import Field
 
 from decosim.errors import ConfigError
 from decosim.fmu_params import check_parameters
-from decosim.kinds._base import BuildContext, ComponentSpec, Kind, ParamTable
+from decosim.kinds._base import BuildContext, ComponentSpec, Kind, ParamTable, VarName
 
 __all__ = ["KIND", "FmuSpec", "build", "check_parameters", "resolve_fmu"]
 
@@ -34,11 +34,17 @@ class FmuSpec(ComponentSpec):
         ``"builtin:<Model>"`` or a path to an ``.fmu`` file (relative to the system file).
     parameters : dict
         Start values by variable name (parameters, or state start values).
+    ports : dict
+        Port map ``{name = "fmu_variable"}``: a third-party FMU whose variables
+        are named differently appears under the names the rest of the system
+        file uses (``x = "pos"``); parameters and case overrides of the
+        component use those names too.
     """
 
     type: Literal["fmu"]
     fmu: str = Field(min_length=1)
     parameters: ParamTable = Field(default_factory=dict)
+    ports: dict[VarName, VarName] = Field(default_factory=dict)
     takes_parameters: ClassVar[bool] = True
 
 
@@ -64,14 +70,12 @@ def build(specs: Sequence[FmuSpec], ctx: BuildContext) -> None:
     system = ctx.system
     for spec in specs:
         path = resolve_fmu(spec.fmu, system.base_dir, spec.where)
-        unit = FmuUnit(spec.name, path, {}, spec.where)
+        unit = FmuUnit(spec.name, path, {}, spec.where, port_map=spec.ports)
         unit.set_parameters(spec.parameters, f"{spec.where}.parameters")  # check_parameters
         for case in system.cases:
             if spec.name in case.parameters:
-                check_parameters(
-                    unit.model_description,
-                    case.parameters[spec.name],
-                    f"{case.where or case.name}.parameters.{spec.name}",
+                unit.check_parameters(
+                    case.parameters[spec.name], f"{case.where or case.name}.parameters.{spec.name}"
                 )
         ctx.units[spec.name] = unit
 

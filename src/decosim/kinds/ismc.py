@@ -274,8 +274,6 @@ class _Nominal:
 def _nominal(spec: IsmcSpec, units: Mapping[str, Any]) -> _Nominal:
     """Linearise the controller's own plant FMU: ``(A_i, B_i, E_i)`` (Eq. 3-1)."""
     from decosim.fmu_unit import FmuUnit
-    from decosim.kinds.fmu import check_parameters
-    from decosim.linearize import linearize_fmu
 
     w = spec.where
     plant = units.get(spec.plant)
@@ -292,11 +290,10 @@ def _nominal(spec: IsmcSpec, units: Mapping[str, Any]) -> _Nominal:
                     f"{w}.{fld}: expected {what} of {plant.name} ({', '.join(ports)}), got {n!r}"
                     + did_you_mean(n, ports)
                 )
-    check_parameters(plant.model_description, spec.linearize_parameters, f"{w}.linearize_parameters")
-    params = {**plant.parameters, **spec.linearize_parameters}
+    plant.check_parameters(spec.linearize_parameters, f"{w}.linearize_parameters")
     inputs = (*spec.input, *spec.disturbance)
     try:
-        lm = linearize_fmu(plant.path, states=spec.states, inputs=inputs, parameters=params)
+        lm = plant.linearize(states=spec.states, inputs=inputs, parameters=spec.linearize_parameters)
     except (ConfigError, FmuError) as exc:  # name the system file and the controller
         kind = ConfigError if isinstance(exc, ConfigError) else FmuError
         raise kind(f"{w}.plant: linearising {plant.name}: {exc}") from exc
