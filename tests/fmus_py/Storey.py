@@ -28,6 +28,10 @@ PARAMS = {
     "r1": 0.54,
 }
 
+#: direct feedthrough of each output (pythonfmu lists outputs without dependencies,
+#: which FMI 2.0 reads as "depends on every input": an algebraic loop with a controller)
+FEEDTHROUGH = {"pos": (), "vel": (), "force": ("command",), "interstorey": ("pos_below",)}
+
 
 def _sign(x):
     return (x > 0) - (x < 0)
@@ -57,16 +61,12 @@ class Storey(Fmi2Slave):
         for n in ("force", "interstorey"):
             self.register_variable(Real(n, causality=Fmi2Causality.output, initial=Fmi2Initial.calculated))
 
-    #: direct feedthrough of each output (pythonfmu lists outputs without dependencies,
-    #: which FMI 2.0 reads as "depends on every input": an algebraic loop with a controller)
-    FEEDTHROUGH = {"pos": (), "vel": (), "force": ("command",), "interstorey": ("pos_below",)}
-
     def to_xml(self, model_options=None):
         root = super().to_xml(model_options or {})
         names = [v.get("name") for v in root.find("ModelVariables")]
         for unk in root.find("ModelStructure").find("Outputs"):
             name = names[int(unk.get("index")) - 1]
-            unk.set("dependencies", " ".join(str(names.index(d) + 1) for d in self.FEEDTHROUGH[name]))
+            unk.set("dependencies", " ".join(str(names.index(d) + 1) for d in FEEDTHROUGH[name]))
         return root
 
     def _force(self, x, v):
