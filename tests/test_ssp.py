@@ -220,3 +220,35 @@ def test_not_an_archive(tmp_path):
     p.write_text("hello")
     with pytest.raises(ConfigError, match="not an SSP archive"):
         read_ssp(p)
+
+
+def test_cli_export_and_run_the_ssp(tmp_path):
+    """``decosim export`` then ``decosim run x.ssp --controllers``: the same results as the TOML run."""
+    import pandas as pd
+
+    from decosim.cli import main
+
+    toml = tmp_path / "b.toml"
+    assert main(["new", "building", "--floors", "2", "--stop", "0.5", "-o", str(toml)]) == 0
+    assert main(["export", str(toml), "--ssp", str(tmp_path / "b.ssp")]) == 0
+    ctrl = tmp_path / "b.controllers.toml"
+    assert ctrl.exists()
+    args = ["--case", "passive", "--no-figures", "--no-progress", "--engine", "python"]
+    assert main(["run", str(toml), "--out", str(tmp_path / "a"), *args]) == 0
+    assert (
+        main(
+            ["run", str(tmp_path / "b.ssp"), "--controllers", str(ctrl), "--out", str(tmp_path / "s"), *args]
+        )
+        == 0
+    )
+    fa, fs = (pd.read_parquet(tmp_path / d / "cases") for d in ("a", "s"))
+    cols = [c for c in fa.columns if c not in ("case",)]
+    assert len(fa) == 501 and "floor2.drift" in cols
+    pd.testing.assert_frame_equal(fa[cols].reset_index(drop=True), fs[cols].reset_index(drop=True))
+
+
+def test_cli_controllers_without_ssp_is_an_error(tmp_path, capsys):
+    from decosim.cli import main
+
+    assert main(["run", "building-quick", "--controllers", "x.toml", "--out", str(tmp_path / "o")]) == 2
+    assert "--controllers: goes with an .ssp" in capsys.readouterr().err

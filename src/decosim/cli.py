@@ -133,14 +133,23 @@ def _pattern(text: str) -> str:
 
 
 # -- helpers ---------------------------------------------------------------------------
-def _system(target: str):
+def _system(target: str, controllers: str | None = None):
     from decosim.errors import ConfigError
     from decosim.examples import EXAMPLES, example
     from decosim.system import load_system
 
+    path = Path(target)
+    if path.suffix.lower() == ".ssp":
+        from decosim.ssp import read_ssp
+        from decosim.system import parse_system
+
+        return parse_system(read_ssp(path, controllers), source=path)
+    if controllers is not None:
+        raise ConfigError(
+            "--controllers: goes with an .ssp system (a TOML system file holds its controllers)"
+        )
     if target in EXAMPLES:
         return example(target)
-    path = Path(target)
     if path.suffix.lower() != ".toml" and not path.exists():
         raise ConfigError(f"{target!r} is neither a built-in example ({', '.join(EXAMPLES)}) nor a file")
     return load_system(path)
@@ -271,7 +280,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from decosim.errors import ConfigError
     from decosim.experiment import run_system
 
-    system = _system(args.system)
+    system = _system(args.system, args.controllers)
     if args.list_cases:
         for case in system.cases:
             summary = _case_summary(case)
@@ -313,6 +322,31 @@ def cmd_run(args: argparse.Namespace) -> int:
         if table:
             print("\n" + table)
     print(f"\nwrote {_written(Path(getattr(res, 'out', out)))}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    import tomllib
+
+    from decosim.errors import ConfigError
+    from decosim.examples import EXAMPLES
+    from decosim.kinds.fmu import resolve_fmu
+    from decosim.ssp import export_ssp
+
+    system = _system(args.system)  # checked whole first
+    if args.system in EXAMPLES:
+        table = EXAMPLES[args.system][1]()
+    else:
+        table = tomllib.loads(Path(args.system).read_text())
+    fmus = {
+        c.name: resolve_fmu(c.fmu, system.base_dir, c.where) for c in system.components if c.type == "fmu"
+    }
+    if not args.ssp.endswith(".ssp"):
+        raise ConfigError(f"--ssp: expected a file name ending in .ssp, got {args.ssp!r}")
+    ssp, ctrl = export_ssp(table, Path(args.ssp), fmus)
+    print(
+        f"wrote {ssp}" + (f" and {ctrl} (run both: decosim run {ssp} --controllers {ctrl})" if ctrl else "")
+    )
     return 0
 
 
@@ -452,7 +486,15 @@ def build_parser() -> argparse.ArgumentParser:
         return sub.add_parser(name, help=help, description=description or help, formatter_class=_Formatter)
 
     r = command("run", "run a built-in example or a system file")
-    r.add_argument("system", help="example name (see `decosim examples`) or path to a .toml system file")
+    r.add_argument(
+        "system", help="example name (see `decosim examples`), a .toml system file or an .ssp (SSP 1.0)"
+    )
+    r.add_argument(
+        "--controllers",
+        metavar="FILE",
+        help="with an .ssp: a TOML file of the units, faults, cases and recording to attach "
+        "(`decosim export` writes one beside the .ssp)",
+    )
     r.add_argument("--out", metavar="DIR", help="output folder (default: runs/<name>-<timestamp>)")
     r.add_argument("--case", action="append", metavar="NAME", help="run only this case (repeatable)")
     r.add_argument("--list-cases", action="store_true", help="print the system's cases and exit")
@@ -496,14 +538,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.set_defaults(func=cmd_run)
 
+    x = command("export", "write a system as SSP 1.0 (FMUs, connections, parameters, step)")
+    x.add_argument("system", help="example name or .toml system file")
+    x.add_argument(
+        "--ssp",
+        required=True,
+        metavar="FILE",
+        help="the .ssp to write; what SSP cannot hold "
+        "(controllers, records, faults, cases) goes into <name>.controllers.toml beside it",
+    )
+    x.set_defaults(func=cmd_export)
+
     e = command("examples", "list the built-in examples")
     e.set_defaults(func=cmd_examples)
 
     n = command("new", "write a system file")
     n.add_argument("kind", choices=["building"], help="what to write: an N-storey shear building")
-    n.add_argument(
-        "--floors", type=_int_in(1, MAX_FLOORS, "floors"), default=3, help="number of storeys"
-    )
+    n.add_argument("--floors", type=_int_in(1, MAX_FLOORS, "floors"), default=3, help="number of storeys")
     n.add_argument(
         "--record",
         default="builtin:elcentro-peer-180",
@@ -520,8 +571,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     f = command("fmus", "build or list the plant FMUs")
     f.add_argument(
-        "action", choices=["build", "list"], help="build: build (or find in the cache) every plant FMU; "
-        "list: print the shipped models"
+        "action",
+        choices=["build", "list"],
+        help="build: build (or find in the cache) every plant FMU; list: print the shipped models",
     )
     f.add_argument("--rebuild", action="store_true", help="build again even where a cached FMU exists")
     f.set_defaults(func=cmd_fmus)
