@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import decosim
 from decosim.building import building_system, building_toml
 from decosim.cli import main
 from decosim.system import load_system
@@ -93,7 +94,9 @@ def test_run_tiny_system_writes_everything(tiny: Path, tmp_path: Path, capsys) -
     text = capsys.readouterr().out
     assert "wrote" in text and "metrics.csv" in text
 
-    df = pd.read_parquet(out / "results.parquet")
+    df = pd.read_parquet(out / "cases")  # the case files read as one parquet dataset
+    assert df.equals(decosim.open_run(out).frame())
+    assert not (out / "results.parquet").exists()  # no duplicate of the case files
     cases = ["no damper", "70% fault floor 1"]
     assert list(df["case"].astype(str).unique()) == cases
     assert len(df) == 2 * 201

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import decosim
 from decosim.building import building_system
 from decosim.errors import ConfigError, SimulationError
 from decosim.experiment import run_system
@@ -236,8 +237,8 @@ def test_run_system_keeps_partial_results_of_a_failing_fmu(tmp_path, floor_fmu) 
     t_fail, k_fail = float(m.group(1)), int(m.group(2))
     assert 0 < k_fail < 1000
 
-    case = pd.read_parquet(out / "cases" / "00.parquet")
-    results = pd.read_parquet(out / "results.parquet")
+    case = pd.read_parquet(out / "cases" / "00-nominal.parquet")
+    results = decosim.open_run(out).frame()
     for df in (case, results):
         assert len(df) == k_fail + 1  # rows t_0 ... t_fail
         np.testing.assert_array_equal(df["time"].to_numpy(), np.arange(k_fail + 1) * 1e-3)
@@ -249,6 +250,8 @@ def test_run_system_keeps_partial_results_of_a_failing_fmu(tmp_path, floor_fmu) 
 
     status = json.loads((out / "run.json").read_text())
     assert status["cases"]["nominal"]["completed"] is False
+    assert status["cases"]["nominal"]["status"] == "failed" and status["status"] == "failed"
+    assert status["cases"]["nominal"]["rows"] == k_fail + 1
     assert "floor1" in status["cases"]["nominal"]["error"]
     assert "doStep" in status["cases"]["nominal"]["error"]
 

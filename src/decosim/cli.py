@@ -315,7 +315,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"decosim: running {system.name} ({len(system.cases)} case(s), {system.n_steps} steps "
         f"of {system.step:g} s) -> {out}"
     )
-    res = run_system(system, out, **kwargs)
+    from decosim.errors import SimulationError
+
+    try:
+        res = run_system(system, out, **kwargs)
+    except SimulationError as exc:  # rundir's hunk: SIGINT / SIGTERM end the run as "interrupted"
+        signum = getattr(exc, "signum", None)
+        if signum:
+            print(f"decosim: {_crash.one_line(exc)} (see `decosim status {out}`)", file=sys.stderr)
+            return 128 + int(signum)
+        raise
     metrics = getattr(res, "metrics", None)
     if metrics is not None:
         table = _summary_table(system, metrics)
@@ -348,6 +357,15 @@ def cmd_export(args: argparse.Namespace) -> int:
         f"wrote {ssp}" + (f" and {ctrl} (run both: decosim run {ssp} --controllers {ctrl})" if ctrl else "")
     )
     return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    """``decosim status DIR``: a run folder's status and per-case table (rundir's hunk)."""
+    from decosim.rundir import open_run
+
+    run = open_run(args.folder)
+    print(run.table())
+    return 0 if run.status == "completed" else 1
 
 
 def cmd_examples(args: argparse.Namespace) -> int:
@@ -548,6 +566,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(controllers, records, faults, cases) goes into <name>.controllers.toml beside it",
     )
     x.set_defaults(func=cmd_export)
+
+    # rundir's hunk: read a run folder back
+    st = command("status", "print a run folder's status and per-case table (exit 0 if completed, 1 otherwise)")
+    st.add_argument("folder", help="a run's output folder (--out of `decosim run`)")
+    st.set_defaults(func=cmd_status)
 
     e = command("examples", "list the built-in examples")
     e.set_defaults(func=cmd_examples)

@@ -11,6 +11,7 @@ __all__ = [
     "FmuBuildError",
     "FmuError",
     "LmiInfeasibleError",
+    "OutputError",
     "RecordError",
     "RunInterrupted",
     "SimulationError",
@@ -83,6 +84,10 @@ class DivergenceError(SimulationError):
 
 class RunInterrupted(SimulationError):
     """``stop_requested()`` returned True; ``partial`` holds the rows recorded so far."""
+
+
+class OutputError(DecosimError):
+    """A result file cannot be written (disk full, permissions); the message names the file."""
 
 
 class LmiInfeasibleError(DecosimError):

@@ -1,95 +1,392 @@
-"""Run every case of a system and write the results to a folder.
+"""Run every case of a system and write the results to an output folder.
 
-Writes ``results.parquet`` (one row per communication step and case: ``time``,
-``<instance>.<variable>`` columns, ``case``), ``gains.json`` (the designs),
-``metrics.csv`` (building systems: per case and floor), ``figures/*.png`` and
-``run.json`` (what ran, timings, status). Each case is written to
-``cases/<n>.parquet`` as soon as it finishes, and a failing case writes its
-partial rows before the error propagates, so a failed run keeps what it
-computed.
+:func:`run_system` checks everything it can before the first step (the output
+folder, the designs, every selected case through ``Master.check_case``, the
+coupling stability), then runs the cases one after another, streaming each
+into ``cases/NN-<case>.parquet``, and finally writes the plant family's
+metrics and figures. The folder follows the protocol of :mod:`decosim.rundir`
+(``run.json`` from the start, atomic files, one run per folder); read it back
+with :func:`decosim.open_run`.
+
+SIGINT and SIGTERM end the current case at its next block of rows (its
+partial rows are kept), mark the run ``interrupted`` and raise
+:class:`~decosim.errors.RunInterrupted` with ``signum`` set (the CLI exits
+with 130 or 143); a second signal stops at once.
 """
 
 from __future__ import annotations
 
-import json
+import contextlib
+import importlib.util
+import inspect
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-import pandas as pd
+from decosim.errors import ConfigError, DecosimError, OutputError, SimulationError
+from decosim.rundir import (
+    ParquetRecorder,
+    RunFolder,
+    RunFolderWriter,
+    case_file_name,
+    keep_cwd,
+    open_run,
+    system_digest,
+)
 
-from decosim.assembly import assemble
-from decosim.errors import SimulationError
-from decosim.master import Master
-from decosim.results import RunResult, building_metrics, to_frame
-from decosim.system import SystemSpec
+try:  # added by the master (contract 2); a local stand-in until then
+    from decosim.errors import RunInterrupted  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - depends on the master's errors
 
-__all__ = ["ExperimentResult", "run_system"]
+    class RunInterrupted(SimulationError):  # type: ignore[no-redef]
+        """The run was stopped on request (SIGINT / SIGTERM)."""
+
+
+__all__ = ["ExperimentResult", "RunInterrupted", "run_system"]
 
 
 @dataclass(frozen=True)
 class ExperimentResult:
-    """What :func:`run_system` produced."""
+    """What :func:`run_system` produced (the data stay on disk).
+
+    Attributes
+    ----------
+    out : Path
+        The output folder (absolute).
+    run : RunFolder
+        The folder read back (:func:`decosim.open_run`).
+    metrics : DataFrame or None
+        The family's metrics (also in ``metrics.csv``).
+    figures : tuple of Path
+        The figure files written.
+    """
 
     out: Path
-    frame: pd.DataFrame
-    metrics: pd.DataFrame | None
+    run: RunFolder
+    metrics: Any
     figures: tuple[Path, ...]
-    runs: tuple[RunResult, ...]
+
+    @property
+    def frame(self) -> Any:
+        """Every case stacked (read from the case files; see :meth:`RunFolder.frame`)."""
+        return self.run.frame()
 
 
-def _write_json(path: Path, data: object) -> None:
-    path.write_text(json.dumps(data, indent=2, default=str))
+class _StopSignals:
+    """SIGINT / SIGTERM handlers for the duration of a run.
+
+    In ``flag`` mode a signal only sets :attr:`signum` (the master polls
+    :meth:`requested` at every block boundary); in ``raise`` mode (start-up,
+    figures, or a master without ``stop_requested``) and on a second signal it
+    raises :class:`KeyboardInterrupt` at once.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.raising = True
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: object) -> None:
+        first = self.signum is None
+        if first:
+            self.signum = signum
+        if self.raising or not first:
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    def __enter__(self) -> _StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(ValueError, OSError):  # not the main interpreter
+                    self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, old in self._old.items():
+            with contextlib.suppress(ValueError, OSError, TypeError):
+                signal.signal(s, old if old is not None else signal.SIG_DFL)
+        self._old = {}
+
+    @contextlib.contextmanager
+    def mode(self, raising: bool):
+        before = self.raising
+        self.raising = raising
+        try:
+            if raising and self.signum is not None:
+                raise KeyboardInterrupt(signal.Signals(self.signum).name)
+            yield
+        finally:
+            self.raising = before
+
+
+def _as_system(system: Any) -> Any:
+    """A SystemSpec from a spec, a path, a string (path or example name) or a mapping."""
+    from decosim.system import SystemSpec, load_system, parse_system
+
+    if isinstance(system, SystemSpec):
+        return system
+    if isinstance(system, Mapping):
+        return parse_system(system)
+    if isinstance(system, Path):
+        return load_system(system)
+    if isinstance(system, str):
+        from decosim.examples import EXAMPLES, example
+
+        if system in EXAMPLES and not Path(system).exists():
+            return example(system)
+        return load_system(system)
+    raise ConfigError(
+        "run_system: system must be a SystemSpec, a path or string naming a system file "
+        f"or example, or a mapping (a parsed system table); got {type(system).__name__}"
+    )
+
+
+def _accepts(fn: Callable[..., Any], name: str) -> bool:
+    try:
+        return name in inspect.signature(fn).parameters
+    except (TypeError, ValueError):  # pragma: no cover
+        return False
+
+
+class _LegacyBuilding:
+    """Adapter: the building metrics and figures of :mod:`decosim.results` / :mod:`decosim.plots`.
+
+    Used until the building family (:mod:`decosim.families.building`) registers itself.
+    """
+
+    name = "building"
+
+    def _floors(self, run: Any) -> list[str]:
+        return [str(f) for f in run.meta.get("floors", [])]
+
+    def metrics(self, run: Any) -> Any:
+        from decosim.results import building_metrics
+
+        floors = self._floors(run)
+        cols = set(run.columns)
+        if not floors or not all(f"{fl}.drift" in cols for fl in floors):
+            return None
+        sliding = {
+            d["plant"]: (name, d["beta"])
+            for name, d in run.designs.items()
+            if isinstance(d, Mapping) and "beta" in d and "plant" in d
+        }
+        want = [f"{fl}.{v}" for fl in floors for v in ("x", "drift", "f", "u")]
+        want += [f"{c}.{v}" for c, _ in sliding.values() for v in ("sigma", "u_ism")]
+        return building_metrics(run.frame(columns=[c for c in want if c in cols]), floors, sliding)
+
+    def figures(self, run: Any, metrics: Any, out: Path, progress: Callable[[str], None] | None = None):
+        from decosim.plots import building_figures
+
+        floors = self._floors(run)
+        if metrics is None or not floors:
+            return []
+        cols = set(run.columns)
+        want = [f"{fl}.{v}" for fl in floors for v in ("x", "u")]
+        if progress is not None:
+            progress("building figures")
+        return building_figures(run.frame(columns=[c for c in want if c in cols]), metrics, floors, out)
+
+    def table(self, metrics: Any) -> str:  # pragma: no cover - the CLI prints its own table
+        return ""
+
+
+def _family(meta: Mapping[str, Any]) -> Any:
+    from decosim.family import family_of
+
+    fam = family_of(meta)
+    if fam is None and "floors" in meta and meta.get("family", "building") == "building":
+        fam = _LegacyBuilding()
+    return fam
+
+
+def _header(system: Any, selected: Sequence[Any]) -> dict[str, Any]:
+    import decosim
+
+    return {
+        "decosim_version": decosim.__version__,
+        "system": {
+            "name": system.name,
+            "digest": system_digest(system),
+            "source": str(system.source) if system.source is not None else None,
+            "step": system.step,
+            "stop": system.stop,
+            "n_steps": system.n_steps,
+            "scheme": system.scheme,
+            "inputs": system.inputs,
+        },
+        "engine": system.engine,
+        "record_precision": getattr(system, "record_precision", "float64"),
+        "record_every": int(getattr(system, "record_every", 1) or 1),
+        "meta": dict(system.meta),
+        "selected": [c.name for c in selected],
+    }
 
 
 def run_system(
-    system: SystemSpec,
-    out: Path,
+    system: Any,
+    out: str | Path,
     *,
-    cases: list[str] | None = None,
+    cases: Sequence[str] | None = None,
     figures: bool = True,
     progress: bool = True,
+    overwrite: bool = False,
     log: Callable[[str], None] = print,
 ) -> ExperimentResult:
-    """Assemble, run each case, and write everything into ``out``.
+    """Check, run each case, and write everything into the output folder ``out``.
 
     Parameters
     ----------
-    system : SystemSpec
-        The system (from :func:`decosim.system.load_system` or an example).
-    out : Path
-        Output folder (created).
-    cases : list of str, optional
-        Only these cases (default: all).
+    system : SystemSpec, path, str or mapping
+        The system: a spec (:func:`decosim.system.load_system`, an example), a
+        system file (path or string), a built-in example's name, or a system
+        table (parsed with :func:`decosim.system.parse_system`).
+    out : str or Path
+        Output folder; made absolute at once. It must be new, empty, or (with
+        ``overwrite``) hold an earlier run, which is cleared first.
+    cases : sequence of str, optional
+        Only these cases (default: all), in the system's order.
     figures : bool
-        Write PNG figures.
+        Write the family's figures.
     progress : bool
-        Show a progress bar (tqdm) on standard error.
-    """
-    out = Path(out)
-    (out / "cases").mkdir(parents=True, exist_ok=True)
-    selected = [c for c in system.cases if cases is None or c.name in cases]
-    if cases is not None:
-        unknown = set(cases) - {c.name for c in system.cases}
-        if unknown:
-            from decosim.errors import ConfigError
+        Progress bars (tqdm) on standard error.
+    overwrite : bool
+        Clear a folder that holds an earlier run.
+    log : callable
+        Where short messages go.
 
-            raise ConfigError(f"unknown case(s) {sorted(unknown)}; known: {[c.name for c in system.cases]}")
+    Returns
+    -------
+    ExperimentResult
+        The folder, read back, with the metrics and figure paths.
+
+    Raises
+    ------
+    ConfigError
+        Before anything is written, for any input error: the system, the case
+        names, the output folder, the designs, a case's parameters, faults or
+        recorded signals, an unstable coupling.
+    SimulationError
+        A case failed part-way (``run.json`` says ``failed``; its rows are kept).
+    RunInterrupted
+        SIGINT / SIGTERM (``signum``); ``run.json`` says ``interrupted``.
+    OutputError
+        A result file could not be written (``run.json`` says ``failed`` if it can).
+    """
+    system = _as_system(system)
+    if isinstance(cases, str):
+        cases = [cases]
+    known = [c.name for c in system.cases]
+    if cases is not None:
+        if not all(isinstance(c, str) for c in cases):
+            raise ConfigError(f"cases: expected case names (strings), got {list(cases)!r}")
+        unknown = [c for c in cases if c not in known]
+        if unknown:
+            raise ConfigError(f"unknown case(s) {unknown}; known: {known}")
+    selected = [c for c in system.cases if cases is None or c.name in cases]
+    every = int(getattr(system, "record_every", 1) or 1)
+    precision = str(getattr(system, "record_precision", "float64"))
+    folder = RunFolderWriter(out, overwrite=overwrite)
+    folder.check()  # cheap refusals before any work
+    expected = system.n_steps // every + 1
     t_start = time.perf_counter()
-    status: dict[str, object] = {"system": system.name, "source": str(system.source), "cases": {}}
-    asm = assemble(system)
-    _write_json(out / "gains.json", asm.designs)
-    runs: list[RunResult] = []
-    master = Master(
-        asm.units,
-        system.connections,
-        system.step,
-        system.scheme,
-        system.record,
-        system.inputs,
-        engine=system.engine,
-    )
+    with _StopSignals() as stop:
+        folder.claim(_header(system, selected), [c.name for c in selected], expected)
+        try:
+            asm, master = _prepare(system, selected, folder, stop)
+        except DecosimError:
+            folder.undo()  # an input error: leave nothing behind
+            raise
+        except KeyboardInterrupt:
+            folder.cleanup_tmp()
+            folder.finish("interrupted", "interrupted before the first case", _since(t_start))
+            raise _interrupted(stop, "before the first case") from None
+        except BaseException as exc:
+            folder.finish("failed", f"{type(exc).__name__}: {exc}", _since(t_start))
+            raise
+        stop.raising = False  # from here on a signal ends the run at the next safe point
+        try:
+            return _run(system, selected, folder, stop, asm, master, every, precision, figures, progress,
+                        log, t_start)  # fmt: skip
+        except BaseException as exc:
+            if folder.info.get("status") == "running":  # e.g. run.json itself could not be written
+                with contextlib.suppress(Exception):
+                    folder.cleanup_tmp()
+                    folder.finish("failed", f"{type(exc).__name__}: {exc}", _since(t_start))
+            raise
+        finally:
+            with contextlib.suppress(Exception):
+                master.terminate()
+
+
+def _since(t0: float) -> float:
+    return round(time.perf_counter() - t0, 3)
+
+
+def _interrupted(stop: _StopSignals, where: str) -> RunInterrupted:
+    name = signal.Signals(stop.signum).name if stop.signum else "KeyboardInterrupt"
+    exc = RunInterrupted(f"run interrupted by {name} {where}; what was computed is kept")
+    exc.signum = stop.signum or int(signal.SIGINT)  # type: ignore[attr-defined]
+    return exc
+
+
+def _prepare(system: Any, selected: Sequence[Any], folder: RunFolderWriter, stop: _StopSignals):
+    """Assemble and check every selected case before the first step."""
+    from decosim.assembly import assemble
+    from decosim.master import Master
+
+    with stop.mode(raising=True):
+        with keep_cwd():
+            asm = assemble(system)
+        master = Master(
+            asm.units,
+            system.connections,
+            system.step,
+            system.scheme,
+            system.record,
+            system.inputs,
+            engine=system.engine,
+        )
+        try:
+            check = getattr(master, "check_case", None)
+            if check is not None:  # contract 3
+                for case in selected:
+                    with keep_cwd():
+                        check(system.stop, case, system.faults)
+            report = None
+            if getattr(system, "coupling_check", True) and importlib.util.find_spec("decosim.coupling"):
+                from decosim.coupling import check_coupling  # type: ignore[import-not-found]
+
+                report = check_coupling(system, asm)  # contract 4: raises CouplingError
+            folder.write_json("gains.json", asm.designs)
+            folder.save(phase="cases", coupling=report)
+        except BaseException:
+            master.terminate()
+            raise
+    return asm, master
+
+
+def _run(
+    system: Any,
+    selected: Sequence[Any],
+    folder: RunFolderWriter,
+    stop: _StopSignals,
+    asm: Any,
+    master: Any,
+    every: int,
+    precision: str,
+    figures: bool,
+    progress: bool,
+    log: Callable[[str], None],
+    t_start: float,
+) -> ExperimentResult:
+    streaming = _accepts(master.run, "recorder") and _accepts(master.run, "stop_requested")
     bar = None
     if progress:
         from tqdm import tqdm
@@ -97,6 +394,9 @@ def run_system(
         bar = tqdm(total=len(selected) * system.n_steps, unit="step", unit_scale=True, leave=True)
     try:
         for i, case in enumerate(selected):
+            if stop.requested():
+                folder.finish("interrupted", f"interrupted before case {case.name!r}", _since(t_start))
+                raise _interrupted(stop, f"before case {case.name!r}")
             if bar is not None:
                 bar.set_description(case.name)
             done = [0]
@@ -106,42 +406,149 @@ def run_system(
                     bar.update(k - done[0])
                 done[0] = k
 
+            name = case_file_name(i, case.name)
+            rec = ParquetRecorder(folder.out / "cases" / name, precision=precision)
+            folder.case(case.name, status="running", started=_now_iso())
             t0 = time.perf_counter()
+            error: BaseException | None = None
             try:
-                res = master.run(system.stop, case, system.faults, progress=hook)
-            except SimulationError as exc:
-                partial = exc.partial
-                if isinstance(partial, RunResult):
-                    partial.to_pandas().to_parquet(out / "cases" / f"{i:02d}.parquet")
-                    runs.append(partial)
-                    to_frame(runs).to_parquet(out / "results.parquet")
-                status["cases"][case.name] = {"completed": False, "error": str(exc)}  # type: ignore[index]
-                _write_json(out / "run.json", status)
-                raise
-            res.to_pandas().to_parquet(out / "cases" / f"{i:02d}.parquet")
-            runs.append(res)
-            status["cases"][case.name] = {  # type: ignore[index]
-                "completed": True,
-                "seconds": round(time.perf_counter() - t0, 3),
-                "steps": system.n_steps,
+                if streaming:
+                    with stop.mode(raising=False), keep_cwd():
+                        kw: dict[str, Any] = {"recorder": rec, "stop_requested": stop.requested}
+                        if every != 1:
+                            kw["every"] = every
+                        master.run(system.stop, case, system.faults, progress=hook, **kw)
+                else:  # a master without the Recorder protocol: record in memory, then stream
+                    try:
+                        with stop.mode(raising=True), keep_cwd():
+                            res = master.run(system.stop, case, system.faults, progress=hook)
+                    except SimulationError as exc:
+                        with stop.mode(raising=False):
+                            _replay(exc.partial, rec, every)
+                        raise
+                    with stop.mode(raising=False):
+                        _replay(res, rec, every)
+            except (SimulationError, OutputError, KeyboardInterrupt) as exc:
+                error = exc
+            finally:
+                if not rec.ended:  # the master ended early (or never began): close what we have
+                    try:
+                        rec.end(False, str(error) if error else "")
+                    except OutputError as exc:
+                        error = error or exc
+            entry = {
+                "rows": rec.rows if rec.began and rec.error is None else 0,
+                "file": f"cases/{name}" if rec.began and rec.error is None else None,
+                "seconds": _since(t0),
+                "row_groups": rec.row_groups,
             }
+            if error is None:
+                folder.case(case.name, status="completed", error=None, **entry)
+                continue
+            out_err = rec.error or (error if isinstance(error, OutputError) else None)
+            if out_err is None and isinstance(error, SimulationError):
+                cause = error.__cause__
+                out_err = cause if isinstance(cause, OutputError) else None
+            if out_err is not None:
+                rec.abort()
+                entry.update(rows=0, file=None)
+                folder.case(case.name, status="failed", error=str(out_err), **entry)
+                folder.finish("failed", str(out_err), _since(t_start))
+                raise out_err from None
+            if stop.requested() or isinstance(error, (KeyboardInterrupt, RunInterrupted)):
+                folder.case(case.name, status="interrupted", error=str(error) or "interrupted", **entry)
+                folder.cleanup_tmp()
+                folder.finish("interrupted", f"interrupted in case {case.name!r}", _since(t_start))
+                raise _interrupted(stop, f"in case {case.name!r}") from None
+            folder.case(case.name, status="failed", error=str(error), **entry)
+            folder.finish("failed", str(error), _since(t_start))
+            raise error
     finally:
         if bar is not None:
             bar.close()
-        master.terminate()
-    frame = to_frame(runs)
-    frame.to_parquet(out / "results.parquet")
-    metrics = None
-    figs: tuple[Path, ...] = ()
-    floors = list(system.meta.get("floors", []))
-    if floors and all(f"{fl}.drift" in frame for fl in floors):
-        sliding = {d["plant"]: (name, d["beta"]) for name, d in asm.designs.items() if "beta" in d}
-        metrics = building_metrics(frame, floors, sliding)
-        metrics.to_csv(out / "metrics.csv", index=False)
-        if figures:
-            from decosim.plots import building_figures
+    master.terminate()
+    try:
+        with stop.mode(raising=True):
+            metrics, figs = _family_outputs(system, folder, figures, progress, log)
+    except KeyboardInterrupt:
+        folder.cleanup_tmp()
+        folder.finish("interrupted", f"interrupted while writing {folder.info.get('phase')}", _since(t_start))
+        raise _interrupted(stop, f"while writing {folder.info.get('phase')}") from None
+    except BaseException as exc:
+        folder.cleanup_tmp()
+        with contextlib.suppress(Exception):
+            folder.finish("failed", f"{folder.info.get('phase')}: {exc}", _since(t_start))
+        raise
+    folder.save(phase="done")
+    folder.finish("completed", None, _since(t_start))
+    return ExperimentResult(folder.out, open_run(folder.out), metrics, figs)
 
-            figs = tuple(building_figures(frame, metrics, floors, out / "figures"))
-    status["seconds"] = round(time.perf_counter() - t_start, 3)
-    _write_json(out / "run.json", status)
-    return ExperimentResult(out, frame, metrics, figs, tuple(runs))
+
+def _now_iso() -> str:
+    import datetime as dt
+
+    return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
+
+
+def _replay(res: Any, rec: ParquetRecorder, every: int) -> None:
+    """Feed a finished (or partial) RunResult into the recorder in blocks."""
+    from decosim.results import RunResult
+
+    if not isinstance(res, RunResult):
+        return
+    values = res.values[::every]
+    dt = float(res.time[1] - res.time[0]) * every if len(res.time) > 1 else 1.0
+    rec.begin(res.case, res.names, float(res.time[0]) if len(res.time) else 0.0, dt, len(values))
+    block = 4096
+    for r in range(0, len(values), block):
+        rec.write(values[r : r + block])
+    rec.end(res.completed, res.message)
+
+
+def _family_outputs(
+    system: Any, folder: RunFolderWriter, figures: bool, progress: bool, log: Callable[[str], None]
+) -> tuple[Any, tuple[Path, ...]]:
+    import os
+
+    fam = _family(system.meta)
+    if fam is None:
+        return None, ()
+    run = open_run(folder.out)
+    folder.save(phase="metrics")
+    metrics = fam.metrics(run)
+    if metrics is not None and len(metrics):
+        folder.write_csv("metrics.csv", metrics)
+        folder.save()
+    if not figures:
+        return metrics, ()
+    folder.save(phase="figures")
+    staging = folder.out / f".figures.tmp-{os.getpid()}"
+    staging.mkdir(exist_ok=True)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="figures", unit="figure", leave=True)
+
+    def say(name: str) -> None:
+        if bar is not None:
+            bar.set_postfix_str(str(name))
+            bar.update(1)
+
+    try:
+        paths = fam.figures(run, metrics, staging, say) or []
+    except OSError as exc:
+        raise OutputError(f"{staging}: cannot write figures ({exc.strerror or exc})") from exc
+    finally:
+        if bar is not None:
+            bar.close()
+    final = folder.out / "figures"
+    try:
+        os.replace(staging, final)
+    except OSError as exc:
+        raise OutputError(f"{final}: cannot write figures ({exc.strerror or exc})") from exc
+    figs = tuple(final / Path(p).relative_to(staging) for p in paths)
+    folder.info["files"]["figures"] = [p.relative_to(folder.out).as_posix() for p in figs]
+    if progress:
+        log(f"decosim: wrote {len(figs)} figure(s) into {final}")
+    return metrics, figs
