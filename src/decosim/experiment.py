@@ -436,6 +436,8 @@ def _run(
                         rec.end(False, str(error) if error else "")
                     except OutputError as exc:
                         error = error or exc
+            if error is None and rec.error is not None:  # a write error the master swallowed
+                error = rec.error
             entry = {
                 "rows": rec.rows if rec.began and rec.error is None else 0,
                 "file": f"cases/{name}" if rec.began and rec.error is None else None,

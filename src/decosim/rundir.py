@@ -426,7 +426,7 @@ class ParquetRecorder:
             return
         self.ended = True
         self.completed, self.message = bool(completed), message
-        if self.error is not None:  # a write failed: the file may be unreadable
+        if self.error is not None:  # a write failed (already raised): the file may be unreadable
             self.abort()
             return
         if self._writer is None:

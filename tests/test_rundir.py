@@ -1,0 +1,358 @@
+"""The output folder protocol (:mod:`decosim.rundir`) and :func:`decosim.open_run`.
+
+The references are independent of the code under test: row counts and time
+grids from the system's step and stop, values from a plain in-memory run of the
+same master (:class:`~decosim.recording.MemoryRecorder`), process liveness from
+processes the test starts itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+import decosim
+from decosim.building import building_system
+from decosim.cli import main
+from decosim.errors import ConfigError, OutputError
+from decosim.experiment import run_system
+from decosim.rundir import ParquetRecorder, open_run, system_digest
+from decosim.system import parse_system
+
+
+def _small(stop: float = 0.2, cases: tuple[str, ...] = ("no damper", "passive")):
+    """3 floors without controllers (no LMI design): quick to assemble and run."""
+    table = building_system(3, stop=stop, controllers=False)
+    table["cases"] = [c for c in table["cases"] if c["name"] in cases]
+    for c in table["cases"]:
+        c.pop("disable", None)
+    return table
+
+
+def _with(system, **changes):
+    """The spec with extra settings (fields of the schema where it has them)."""
+    names = {f.name for f in dataclasses.fields(system)} if dataclasses.is_dataclass(system) else set()
+    known = {k: v for k, v in changes.items() if k in names}
+    out = dataclasses.replace(system, **known) if known else system
+    for k, v in changes.items():
+        if k not in names:
+            object.__setattr__(out, k, v)
+    return out
+
+
+def _files(folder: Path) -> list[str]:
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
+
+
+# --------------------------------------------------------------------------- recorder
+
+
+def test_parquet_recorder_streams_row_groups_and_renames_at_the_end(tmp_path) -> None:
+    path = tmp_path / "c.parquet"
+    rec = ParquetRecorder(path, row_group_bytes=1024 * 8 * 3)  # 1024-row groups (the minimum)
+    rng = np.random.default_rng(0)
+    data = rng.normal(size=(5000, 2))
+    rec.begin("case A", ["a.x", "b.y"], 0.5, 0.01, len(data))
+    for r in range(0, len(data), 100):  # blocks of 100 rows, as a master hands them
+        rec.write(data[r : r + 100])
+        assert not path.exists()  # written under a hidden temporary name until the case ends
+        assert rec._buffered < 1024  # never more than one row group in memory
+    rec.end(True)
+    assert path.exists() and not rec.tmp.exists()
+    f = pq.ParquetFile(path)
+    assert f.metadata.num_row_groups == 5  # 4 full groups of 1024 rows + the remainder
+    df = pd.read_parquet(path)
+    np.testing.assert_array_equal(df[["a.x", "b.y"]].to_numpy(), data)
+    np.testing.assert_array_equal(df["time"].to_numpy(), 0.5 + np.arange(5000) * 0.01)
+    assert set(df["case"].astype(str)) == {"case A"}
+    assert rec.blocks == 50 and rec.max_block == 100
+
+
+def test_float32_precision_keeps_time_in_float64(tmp_path) -> None:
+    path = tmp_path / "c.parquet"
+    rec = ParquetRecorder(path, precision="float32")
+    data = np.linspace(0, 1, 3001)[:, None] * np.array([[1.0, 1e-3]]) + 0.1
+    rec.begin("c", ["u.x", "u.y"], 0.0, 1e-3, len(data))
+    rec.write(data)
+    rec.end(True)
+    schema = pq.read_schema(path)
+    assert str(schema.field("time").type) == "double"
+    assert str(schema.field("u.x").type) == "float"
+    df = pd.read_parquet(path)
+    np.testing.assert_array_equal(df["time"].to_numpy(), np.arange(3001) * 1e-3)
+    rel = np.abs(df[["u.x", "u.y"]].to_numpy() - data) / np.abs(data)
+    assert rel.max() < 2**-23  # float32 rounding, no worse
+    with pytest.raises(ConfigError, match="precision"):
+        ParquetRecorder(path, precision="float16")
+
+
+def test_a_failed_write_is_an_output_error_naming_the_file(tmp_path, monkeypatch) -> None:
+    path = tmp_path / "c.parquet"
+    rec = ParquetRecorder(path, row_group_bytes=1)
+    rec.begin("c", ["u.x"], 0.0, 1.0, 10)
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(rec._writer, "write_table", full)
+    with pytest.raises(OutputError, match=r"c\.parquet.*No space left"):
+        rec.write(np.zeros((2000, 1)))
+    rec.end(False, "disk full")
+    assert not path.exists() and not rec.tmp.exists()  # nothing unreadable left behind
+
+
+# --------------------------------------------------------------------------- run_system + folder
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory, floor_fmu) -> Path:
+    """A finished two-case run."""
+    out = tmp_path_factory.mktemp("done") / "run"
+    run_system(parse_system(_small()), out, figures=False, progress=False)
+    return out
+
+
+def test_finished_run_folder_and_open_run(done: Path, floor_fmu) -> None:
+    assert _files(done) == [
+        "cases",
+        "cases/00-no_damper.parquet",
+        "cases/01-passive.parquet",
+        "gains.json",
+        "metrics.csv",
+        "run.json",
+    ]
+    run = decosim.open_run(done)
+    assert run.status == "completed" and run.info["phase"] == "done"
+    info = run.info
+    assert info["pid"] > 0 and info["hostname"] == socket.gethostname()
+    assert info["decosim_version"] == decosim.__version__
+    assert info["system"]["digest"].startswith("sha256:") and info["engine"] == "auto"
+    assert [c.status for c in run.cases.values()] == ["completed", "completed"]
+    assert all(c.rows == 201 == c.expected_rows for c in run.cases.values())
+    df = run.frame()
+    assert list(df["case"].cat.categories) == ["no damper", "passive"]
+    assert len(df) == 402
+    sub = run.frame(cases=["passive"], columns=["floor1.drift"])
+    assert list(sub.columns) == ["time", "floor1.drift", "case"] and len(sub) == 201
+    np.testing.assert_array_equal(sub["time"].to_numpy(), np.arange(201) * 1e-3)
+    one = run.read_case("no damper", ["floor3.x"])
+    assert list(one.columns) == ["time", "floor3.x"]
+    # the same values as an in-memory run of the same system (the master's own RunResult)
+    from decosim.assembly import assemble
+    from decosim.master import Master
+
+    sysm = parse_system(_small())
+    asm = assemble(sysm)
+    with Master(asm.units, sysm.connections, sysm.step, sysm.scheme, sysm.record, sysm.inputs) as m:
+        ref = m.run(sysm.stop, sysm.cases[0], sysm.faults)
+    np.testing.assert_array_equal(one["floor3.x"].to_numpy(), ref["floor3.x"])
+    with pytest.raises(ConfigError, match=r"floor9\.x"):
+        run.read_case("no damper", ["floor9.x"])
+    with pytest.raises(ConfigError, match="no case 'x'"):
+        run.frame(cases=["x"])
+    m = run.metrics
+    assert list(m["case"].unique()) == ["no damper", "passive"]
+    peak = df[df.case == "passive"]["floor1.drift"].abs().max()
+    assert m[(m.case == "passive") & (m.floor == 1)]["max_abs_drift"].item() == pytest.approx(peak)
+    assert run.designs == json.loads((done / "gains.json").read_text())
+    assert run.meta["floors"] == ["floor1", "floor2", "floor3"] and run.case_names == ("no damper", "passive")
+
+
+def test_second_run_is_refused_and_overwrite_clears_the_old_run(done: Path, tmp_path, floor_fmu) -> None:
+    out = tmp_path / "again"
+    import shutil
+
+    shutil.copytree(done, out)
+    (out / "cases" / "07-old.parquet").write_bytes((out / "cases" / "00-no_damper.parquet").read_bytes())
+    (out / "notes.txt").write_text("mine")
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(ConfigError, match=r"holds another run.*--overwrite") as info:
+        run_system(parse_system(_small(cases=("passive",))), out, figures=False, progress=False)
+    assert str(out) in str(info.value)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # untouched
+
+    run_system(parse_system(_small(cases=("passive",))), out, figures=False, progress=False, overwrite=True)
+    assert not (out / "cases" / "07-old.parquet").exists()  # the old run's files are gone
+    assert (out / "notes.txt").read_text() == "mine"  # a file that is not a run's is kept
+    assert open_run(out).case_names == ("passive",)
+    assert sorted(p.name for p in (out / "cases").iterdir()) == ["00-passive.parquet"]
+
+
+def test_a_folder_that_is_not_a_run_folder_is_never_cleared(tmp_path, floor_fmu) -> None:
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("x")
+    for overwrite in (False, True):
+        with pytest.raises(ConfigError, match="not a decosim run folder"):
+            run_system(parse_system(_small()), out, figures=False, progress=False, overwrite=overwrite)
+    assert _files(out) == ["thesis.tex"]
+
+
+def test_a_folder_in_use_by_a_live_run_is_refused_even_with_overwrite(tmp_path, floor_fmu) -> None:
+    out = tmp_path / "busy"
+    out.mkdir()
+    host = socket.gethostname()
+    info = {"format": "decosim-run", "status": "running", "pid": os.getpid(), "hostname": host, "cases": {}}
+    (out / "run.json").write_text(json.dumps(info))
+    with pytest.raises(ConfigError, match="in use by a running decosim"):
+        run_system(parse_system(_small()), out, figures=False, progress=False, overwrite=True)
+    assert open_run(out).status == "running"  # this process is alive
+
+
+def _dead_pid() -> int:
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_running_with_a_dead_pid_reads_as_interrupted(tmp_path) -> None:
+    out = tmp_path / "killed"
+    out.mkdir()
+    cases = {
+        "a": {"index": 0, "status": "completed", "rows": 3, "expected_rows": 3, "file": None},
+        "b": {"index": 1, "status": "running", "rows": 0, "expected_rows": 3, "file": None},
+        "c": {"index": 2, "status": "pending", "rows": 0, "expected_rows": 3, "file": None},
+    }
+    host = socket.gethostname()
+    info = {"format": "decosim-run", "status": "running", "pid": _dead_pid(), "hostname": host,
+            "system": {"name": "s"}, "cases": cases}  # fmt: skip
+    (out / "run.json").write_text(json.dumps(info))
+    run = open_run(out)
+    assert run.status == "interrupted" and run.stale
+    assert [c.status for c in run.cases.values()] == ["completed", "interrupted", "pending"]
+    # status command: exit 1 and the table
+    assert main(["status", str(out)]) == 1
+    # another host's run cannot be judged from here: it stays "running"
+    (out / "run.json").write_text(json.dumps({**info, "hostname": "elsewhere"}))
+    assert open_run(out).status == "running"
+    # the pid is alive but belongs to another process (started at another time): interrupted
+    (out / "run.json").write_text(json.dumps({**info, "pid": os.getpid(), "pid_start": 1}))
+    assert open_run(out).status == "interrupted"
+
+
+def test_out_that_is_a_file_or_unwritable_is_a_clean_error(tmp_path, capsys, floor_fmu) -> None:
+    from decosim.building import building_toml
+
+    path = tmp_path / "s.toml"
+    path.write_text(building_toml(_small()))
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    if os.geteuid() == 0:  # root writes through permissions; /proc accepts no new entries
+        locked = Path("/proc/self/decosim-out")
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        locked = ro / "out"
+    for out, fragment in ((afile, "is a file"), (afile / "sub", "is a file"), (locked, "cannot create")):
+        assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and fragment in err and str(out) in err, err
+        assert not locked.exists()
+    assert afile.read_text() == "x"
+
+
+def test_input_errors_before_the_first_step_leave_nothing(tmp_path, floor_fmu) -> None:
+    table = building_system(3, stop=0.2)
+    table["components"][-1]["gains"] = [1.0, 2.0, 3.0]  # an ISMC gain of the wrong shape (1x2)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for out in (tmp_path / "new" / "deeper", empty):
+        with pytest.raises(ConfigError, match="gains"):
+            run_system(parse_system(table), out, figures=False, progress=False)
+    assert not (tmp_path / "new").exists() and _files(empty) == []
+    with pytest.raises(ConfigError, match=r"unknown case\(s\) \['nope'\]"):
+        run_system(parse_system(_small()), tmp_path / "x", cases=["nope"], progress=False)
+    assert not (tmp_path / "x").exists()
+
+
+def test_run_system_takes_a_path_a_string_or_a_mapping(tmp_path, floor_fmu) -> None:
+    from decosim.building import building_toml
+
+    path = tmp_path / "s.toml"
+    path.write_text(building_toml(_small(stop=0.01, cases=("passive",))))
+    for i, system in enumerate((path, str(path), _small(stop=0.01, cases=("passive",)))):
+        res = run_system(system, tmp_path / f"o{i}", figures=False, progress=False)
+        assert res.run.status == "completed" and len(res.frame) == 11
+    digests = {open_run(tmp_path / f"o{i}").info["system"]["digest"] for i in range(3)}
+    assert len(digests) == 1  # the same system, wherever it was read from
+    for bad in (42, None, [1, 2]):
+        with pytest.raises(ConfigError, match="run_system: system must be"):
+            run_system(bad, tmp_path / "bad", progress=False)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_digest_changes_with_the_system() -> None:
+    a = parse_system(_small())
+    t = _small()
+    t["components"][1]["parameters"]["m"] = 6001.0
+    assert system_digest(a) == system_digest(parse_system(_small()))
+    assert system_digest(a) != system_digest(parse_system(t))
+
+
+def test_a_dependency_changing_directory_cannot_move_the_results(tmp_path, monkeypatch, floor_fmu) -> None:
+    import decosim.assembly
+
+    real = decosim.assembly.assemble
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+
+    def wandering(system):  # what fmpy does when an FMU binary fails to load
+        asm = real(system)
+        os.chdir(elsewhere)
+        return asm
+
+    monkeypatch.setattr(decosim.assembly, "assemble", wandering)
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.chdir(home)
+    run_system(parse_system(_small(stop=0.01)), "rel/out", figures=False, progress=False)
+    assert Path.cwd() == home  # restored
+    assert open_run(home / "rel" / "out").status == "completed"
+    assert _files(elsewhere) == []
+
+
+def test_disk_full_while_a_case_is_written_fails_the_run_and_keeps_earlier_cases(
+    tmp_path, monkeypatch, floor_fmu
+) -> None:
+    real = pq.ParquetWriter.write_table
+
+    def write_table(self, table, *a, **k):
+        if "passive" in str(self.where):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, table, *a, **k)
+
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", write_table)
+    out = tmp_path / "full"
+    with pytest.raises(OutputError, match=r"01-passive\.parquet.*No space left"):
+        run_system(parse_system(_small()), out, figures=False, progress=False)
+    run = open_run(out)
+    assert run.status == "failed" and "No space left" in run.info["error"]
+    assert run.cases["no damper"].status == "completed" and run.cases["passive"].status == "failed"
+    assert len(run.read_case("no damper")) == 201
+    assert _files(out) == ["cases", "cases/00-no_damper.parquet", "gains.json", "run.json"]
+
+
+def test_float32_option_halves_the_files_and_keeps_the_metrics(done: Path, tmp_path, floor_fmu) -> None:
+    system = _with(parse_system(_small()), record_precision="float32")
+    out = tmp_path / "f32"
+    run_system(system, out, figures=False, progress=False)
+    run32, run64 = open_run(out), open_run(done)
+    assert run32.info["record_precision"] == "float32"
+    assert str(pq.read_schema(run32.cases["passive"].file).field("floor1.x").type) == "float"
+    size = {r: sum(c.file.stat().st_size for c in r.cases.values()) for r in (run32, run64)}
+    assert size[run32] < 0.7 * size[run64]
+    m32, m64 = run32.metrics, run64.metrics
+    rel = np.abs(m32["max_abs_drift"] - m64["max_abs_drift"]) / m64["max_abs_drift"]
+    assert rel.max() < 1e-6  # float32 rounding of the stored samples only
