@@ -494,11 +494,16 @@ def _now_iso() -> str:
 
 def _replay(res: Any, rec: ParquetRecorder, every: int) -> None:
     """Feed a finished (or partial) RunResult into the recorder in blocks."""
+    import numpy as np
+
     from decosim.results import RunResult
 
     if not isinstance(res, RunResult):
         return
-    values = res.values[::every]
+    values = res.values
+    if not res.completed and len(values) and np.isnan(values[-1]).all():
+        values = values[:-1]  # the native engine's partial result ends with a row it never recorded
+    values = values[::every]
     dt = float(res.time[1] - res.time[0]) * every if len(res.time) > 1 else 1.0
     rec.begin(res.case, res.names, float(res.time[0]) if len(res.time) else 0.0, dt, len(values))
     block = 4096
