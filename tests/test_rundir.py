@@ -356,3 +356,46 @@ def test_float32_option_halves_the_files_and_keeps_the_metrics(done: Path, tmp_p
     m32, m64 = run32.metrics, run64.metrics
     rel = np.abs(m32["max_abs_drift"] - m64["max_abs_drift"]) / m64["max_abs_drift"]
     assert rel.max() < 1e-6  # float32 rounding of the stored samples only
+
+
+def _streaming_master() -> bool:
+    import inspect
+
+    from decosim.master import Master
+
+    return "recorder" in inspect.signature(Master.run).parameters
+
+
+@pytest.mark.xfail(not _streaming_master(), reason="the master's Recorder protocol (contract 1) is not in",
+                   strict=True)  # fmt: skip
+def test_a_long_run_streams_blocks_and_its_memory_does_not_grow(tmp_path, monkeypatch, floor_fmu) -> None:
+    import tracemalloc
+
+    import decosim.rundir as rd
+
+    monkeypatch.setattr(rd, "ROW_GROUP_BYTES", 256 * 1024)  # small row groups: the recorder's share
+    blocks: list[int] = []
+    real = rd.ParquetRecorder.write
+
+    def spy(self, rows):
+        blocks.append(len(rows))
+        return real(self, rows)
+
+    monkeypatch.setattr(rd.ParquetRecorder, "write", spy)
+    peak = {}
+    for stop in (12.0, 120.0):
+        table = building_system(1, stop=stop, controllers=False, cases="nominal")
+        system = parse_system(table)
+        blocks.clear()
+        tracemalloc.start()
+        run_system(system, tmp_path / f"s{stop:g}", figures=False, progress=False)
+        peak[stop] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        n_rows = round(stop / 1e-3) + 1
+        assert sum(blocks) == n_rows and len(blocks) > 1
+        assert max(blocks) <= max(1, min(4096, int(np.ceil(0.005 * n_rows)) + 1))  # contract 1
+        run = open_run(tmp_path / f"s{stop:g}")
+        assert run.cases["nominal"].rows == n_rows
+    n_cols = len(open_run(tmp_path / "s120").columns)
+    full = 120001 * n_cols * 8  # what holding the whole record would take
+    assert peak[120.0] - peak[12.0] < 0.2 * full, (peak, full)

@@ -156,7 +156,7 @@ def _check_consistent(out: Path, reference: dict, interrupted_mid_case: bool) ->
         seen_unfinished = True
         if c.status == "interrupted" and c.file is not None:  # the partial rows of the current case
             n = pq.ParquetFile(c.file).metadata.num_rows
-            assert c.rows == n and 0 < n < N_ROWS
+            assert c.rows == n and 0 <= n < N_ROWS  # 0: stopped while its units initialised
             pd.testing.assert_frame_equal(run.read_case(c.name), reference[c.name].iloc[:n])
         else:
             assert c.status in ("pending", "interrupted") and c.file is None and c.rows == 0

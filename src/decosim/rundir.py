@@ -326,18 +326,18 @@ class ParquetRecorder:
         Final file name (absolute).
     precision : {"float64", "float32"}
         Storage type of the signal columns.
-    row_group_bytes : int
-        Target size of a row group in memory.
+    row_group_bytes : int, optional
+        Target size of a row group in memory (default :data:`ROW_GROUP_BYTES`).
     """
 
     def __init__(
-        self, path: Path, precision: str = "float64", row_group_bytes: int = ROW_GROUP_BYTES
+        self, path: Path, precision: str = "float64", row_group_bytes: int | None = None
     ) -> None:
         if precision not in ("float64", "float32"):
             raise ConfigError(f"record precision must be 'float64' or 'float32', got {precision!r}")
         self.path = Path(path)
         self.precision = precision
-        self.row_group_bytes = int(row_group_bytes)
+        self.row_group_bytes = int(ROW_GROUP_BYTES if row_group_bytes is None else row_group_bytes)
         self.tmp = _tmp_name(self.path)
         self.case = ""
         self.names: tuple[str, ...] = ()
