@@ -568,7 +568,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.set_defaults(func=cmd_export)
 
     # rundir's hunk: read a run folder back
-    st = command("status", "print a run folder's status and per-case table (exit 0 if completed, 1 otherwise)")
+    st = command("status", "print a run folder's status and per-case table (exit 0 if completed, else 1)")
     st.add_argument("folder", help="a run's output folder (--out of `decosim run`)")
     st.set_defaults(func=cmd_status)
 
