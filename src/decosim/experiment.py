@@ -143,7 +143,7 @@ def _as_system(system: Any) -> Any:
         return load_system(system)
     raise ConfigError(
         "run_system: system must be a SystemSpec, a path or string naming a system file "
-        f"or example, or a mapping (a parsed system table); got {type(system).__name__}"
+        f"or example, or a mapping (a parsed system table); got {type(system).__name__} {system!r:.80}"
     )
 
 
