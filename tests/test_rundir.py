@@ -126,7 +126,7 @@ def done(tmp_path_factory, floor_fmu) -> Path:
 def test_finished_run_folder_and_open_run(done: Path, floor_fmu) -> None:
     assert _files(done) == [
         "cases",
-        "cases/00-no_damper.parquet",
+        "cases/00-no-damper.parquet",
         "cases/01-passive.parquet",
         "gains.json",
         "metrics.csv",
@@ -174,7 +174,7 @@ def test_second_run_is_refused_and_overwrite_clears_the_old_run(done: Path, tmp_
     import shutil
 
     shutil.copytree(done, out)
-    (out / "cases" / "07-old.parquet").write_bytes((out / "cases" / "00-no_damper.parquet").read_bytes())
+    (out / "cases" / "07-old.parquet").write_bytes((out / "cases" / "00-no-damper.parquet").read_bytes())
     (out / "notes.txt").write_text("mine")
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     with pytest.raises(ConfigError, match=r"holds another run.*--overwrite") as info:
@@ -341,7 +341,7 @@ def test_disk_full_while_a_case_is_written_fails_the_run_and_keeps_earlier_cases
     assert run.status == "failed" and "No space left" in run.info["error"]
     assert run.cases["no damper"].status == "completed" and run.cases["passive"].status == "failed"
     assert len(run.read_case("no damper")) == 201
-    assert _files(out) == ["cases", "cases/00-no_damper.parquet", "gains.json", "run.json"]
+    assert _files(out) == ["cases", "cases/00-no-damper.parquet", "gains.json", "run.json"]
 
 
 def test_float32_option_halves_the_files_and_keeps_the_metrics(done: Path, tmp_path, floor_fmu) -> None:

@@ -230,24 +230,18 @@ def _safe_name(name: str) -> str:
 
 
 def case_file_name(index: int, name: str) -> str:
-    """File name of case ``index`` (0-based, run order): ``NN-<safe name>.parquet``.
+    """File name of case ``index`` (0-based, run order): ``NN-<slug>.parquet``.
 
-    Uses :func:`decosim.system.case_slug` when the system module provides it.
+    The slug is :func:`decosim.system.case_slug` (``"70% fault floor 1"`` ->
+    ``"70-fault-floor-1"``); the index keeps the files in run order and unique.
     """
     try:
-        from decosim.system import case_slug  # type: ignore[attr-defined]
-    except ImportError:
-        case_slug = None
-    if case_slug is not None:
-        try:
-            slug = str(case_slug(name))
-        except TypeError:
-            slug = str(case_slug(index, name))
-        if not re.match(r"^\d\d", slug):
-            slug = f"{index:02d}-{slug}"
+        from decosim.system import case_slug
+    except ImportError:  # pragma: no cover - an older system module
+        slug = _safe_name(name)
     else:
-        slug = f"{index:02d}-{_safe_name(name)}"
-    return slug if slug.endswith(".parquet") else slug + ".parquet"
+        slug = case_slug(name) or _safe_name(name)
+    return f"{index:02d}-{slug}.parquet"
 
 
 # --------------------------------------------------------------------------- processes
