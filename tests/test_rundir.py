@@ -358,16 +358,6 @@ def test_float32_option_halves_the_files_and_keeps_the_metrics(done: Path, tmp_p
     assert rel.max() < 1e-6  # float32 rounding of the stored samples only
 
 
-def _streaming_master() -> bool:
-    import inspect
-
-    from decosim.master import Master
-
-    return "recorder" in inspect.signature(Master.run).parameters
-
-
-@pytest.mark.xfail(not _streaming_master(), reason="the master's Recorder protocol (contract 1) is not in",
-                   strict=True)  # fmt: skip
 def test_a_long_run_streams_blocks_and_its_memory_does_not_grow(tmp_path, monkeypatch, floor_fmu) -> None:
     import tracemalloc
 
@@ -375,22 +365,34 @@ def test_a_long_run_streams_blocks_and_its_memory_does_not_grow(tmp_path, monkey
 
     monkeypatch.setattr(rd, "ROW_GROUP_BYTES", 256 * 1024)  # small row groups: the recorder's share
     blocks: list[int] = []
-    real = rd.ParquetRecorder.write
+    peak: dict[float, int] = {}
+    rec = rd.ParquetRecorder
+    real_write, real_begin, real_end = rec.write, rec.begin, rec.end
 
-    def spy(self, rows):
+    def write(self, rows):
         blocks.append(len(rows))
-        return real(self, rows)
+        return real_write(self, rows)
 
-    monkeypatch.setattr(rd.ParquetRecorder, "write", spy)
-    peak = {}
+    def begin(self, *a):  # the case starts: measure from here ...
+        tracemalloc.reset_peak()
+        return real_begin(self, *a)
+
+    def end(self, *a):  # ... to its end (the master's and the recorder's memory)
+        peak[stop] = tracemalloc.get_traced_memory()[1]
+        return real_end(self, *a)
+
+    monkeypatch.setattr(rd.ParquetRecorder, "write", write)
+    monkeypatch.setattr(rd.ParquetRecorder, "begin", begin)
+    monkeypatch.setattr(rd.ParquetRecorder, "end", end)
     for stop in (12.0, 120.0):
         table = building_system(1, stop=stop, controllers=False, cases="nominal")
         system = parse_system(table)
         blocks.clear()
         tracemalloc.start()
-        run_system(system, tmp_path / f"s{stop:g}", figures=False, progress=False)
-        peak[stop] = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
+        try:
+            run_system(system, tmp_path / f"s{stop:g}", figures=False, progress=False)
+        finally:
+            tracemalloc.stop()
         n_rows = round(stop / 1e-3) + 1
         assert sum(blocks) == n_rows and len(blocks) > 1
         assert max(blocks) <= max(1, min(4096, int(np.ceil(0.005 * n_rows)) + 1))  # contract 1

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
-import inspect
 import signal
 import threading
 import time
@@ -27,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from decosim.errors import ConfigError, DecosimError, OutputError, SimulationError
+from decosim.errors import ConfigError, DecosimError, OutputError, RunInterrupted, SimulationError
 from decosim.rundir import (
     ParquetRecorder,
     RunFolder,
@@ -38,15 +37,7 @@ from decosim.rundir import (
     system_digest,
 )
 
-try:  # added by the master (contract 2); a local stand-in until then
-    from decosim.errors import RunInterrupted  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - depends on the master's errors
-
-    class RunInterrupted(SimulationError):  # type: ignore[no-redef]
-        """The run was stopped on request (SIGINT / SIGTERM)."""
-
-
-__all__ = ["ExperimentResult", "RunInterrupted", "run_system"]
+__all__ = ["ExperimentResult", "run_system"]
 
 
 @dataclass(frozen=True)
@@ -147,13 +138,6 @@ def _as_system(system: Any) -> Any:
     )
 
 
-def _accepts(fn: Callable[..., Any], name: str) -> bool:
-    try:
-        return name in inspect.signature(fn).parameters
-    except (TypeError, ValueError):  # pragma: no cover
-        return False
-
-
 class _LegacyBuilding:
     """Adapter: the building metrics and figures of :mod:`decosim.results` / :mod:`decosim.plots`.
 
@@ -179,7 +163,13 @@ class _LegacyBuilding:
         }
         want = [f"{fl}.{v}" for fl in floors for v in ("x", "drift", "f", "u")]
         want += [f"{c}.{v}" for c, _ in sliding.values() for v in ("sigma", "u_ism")]
-        return building_metrics(run.frame(columns=[c for c in want if c in cols]), floors, sliding)
+        want = [c for c in want if c in cols]
+        import pandas as pd
+
+        parts = [  # one case in memory at a time
+            building_metrics(run.frame(cases=[c], columns=want), floors, sliding) for c in run.case_names
+        ]
+        return pd.concat(parts, ignore_index=True) if parts else None
 
     def figures(self, run: Any, metrics: Any, out: Path, progress: Callable[[str], None] | None = None):
         from decosim.plots import building_figures
@@ -299,7 +289,7 @@ def run_system(
     with _StopSignals() as stop:
         folder.claim(_header(system, selected), [c.name for c in selected], expected)
         try:
-            asm, master = _prepare(system, selected, folder, stop)
+            asm, master = _prepare(system, selected, folder, stop, every)
         except DecosimError:
             folder.undo()  # an input error: leave nothing behind
             raise
@@ -336,7 +326,7 @@ def _interrupted(stop: _StopSignals, where: str) -> RunInterrupted:
     return exc
 
 
-def _prepare(system: Any, selected: Sequence[Any], folder: RunFolderWriter, stop: _StopSignals):
+def _prepare(system: Any, selected: Sequence[Any], folder: RunFolderWriter, stop: _StopSignals, every: int):
     """Assemble and check every selected case before the first step."""
     from decosim.assembly import assemble
     from decosim.master import Master
@@ -354,11 +344,9 @@ def _prepare(system: Any, selected: Sequence[Any], folder: RunFolderWriter, stop
             engine=system.engine,
         )
         try:
-            check = getattr(master, "check_case", None)
-            if check is not None:  # contract 3
-                for case in selected:
-                    with keep_cwd():
-                        check(system.stop, case, system.faults)
+            for case in selected:  # contract 3: every case's checks before any step
+                with keep_cwd():
+                    master.check_case(system.stop, case, system.faults, every=every)
             report = None
             if getattr(system, "coupling_check", True) and importlib.util.find_spec("decosim.coupling"):
                 from decosim.coupling import check_coupling  # type: ignore[import-not-found]
@@ -386,7 +374,6 @@ def _run(
     log: Callable[[str], None],
     t_start: float,
 ) -> ExperimentResult:
-    streaming = _accepts(master.run, "recorder") and _accepts(master.run, "stop_requested")
     bar = None
     if progress:
         from tqdm import tqdm
@@ -412,22 +399,9 @@ def _run(
             t0 = time.perf_counter()
             error: BaseException | None = None
             try:
-                if streaming:
-                    with stop.mode(raising=False), keep_cwd():
-                        kw: dict[str, Any] = {"recorder": rec, "stop_requested": stop.requested}
-                        if every != 1:
-                            kw["every"] = every
-                        master.run(system.stop, case, system.faults, progress=hook, **kw)
-                else:  # a master without the Recorder protocol: record in memory, then stream
-                    try:
-                        with stop.mode(raising=True), keep_cwd():
-                            res = master.run(system.stop, case, system.faults, progress=hook)
-                    except SimulationError as exc:
-                        with stop.mode(raising=False):
-                            _replay(exc.partial, rec, every)
-                        raise
-                    with stop.mode(raising=False):
-                        _replay(res, rec, every)
+                with stop.mode(raising=False), keep_cwd():
+                    master.run(system.stop, case, system.faults, progress=hook, recorder=rec,
+                               stop_requested=stop.requested, every=every)  # fmt: skip
             except (SimulationError, OutputError, KeyboardInterrupt) as exc:
                 error = exc
             finally:
@@ -490,26 +464,6 @@ def _now_iso() -> str:
     import datetime as dt
 
     return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
-
-
-def _replay(res: Any, rec: ParquetRecorder, every: int) -> None:
-    """Feed a finished (or partial) RunResult into the recorder in blocks."""
-    import numpy as np
-
-    from decosim.results import RunResult
-
-    if not isinstance(res, RunResult):
-        return
-    values = res.values
-    if not res.completed and len(values) and np.isnan(values[-1]).all():
-        values = values[:-1]  # the native engine's partial result ends with a row it never recorded
-    values = values[::every]
-    dt = float(res.time[1] - res.time[0]) * every if len(res.time) > 1 else 1.0
-    rec.begin(res.case, res.names, float(res.time[0]) if len(res.time) else 0.0, dt, len(values))
-    block = 4096
-    for r in range(0, len(values), block):
-        rec.write(values[r : r + block])
-    rec.end(res.completed, res.message)
 
 
 def _family_outputs(
