@@ -400,4 +400,6 @@ def test_a_long_run_streams_blocks_and_its_memory_does_not_grow(tmp_path, monkey
         assert run.cases["nominal"].rows == n_rows
     n_cols = len(open_run(tmp_path / "s120").columns)
     full = 120001 * n_cols * 8  # what holding the whole record would take
-    assert peak[120.0] - peak[12.0] < 0.2 * full, (peak, full)
+    # holding the rows would add 0.9 * full; what grows is the inputs' per-step tables (the
+    # ground record resampled to the step and the time grid: 2 x 8 bytes per step ~ 0.35 * full)
+    assert peak[120.0] - peak[12.0] < 0.5 * full, (peak, full)
