@@ -821,3 +821,19 @@ def test_ismc_ports_and_design_are_checked_at_assembly(
         assemble(load_system(write(tmp_path, t, name="tower.toml")))
     assert str(info.value).startswith(str(tmp_path / "tower.toml"))
     assert fragment in str(info.value)
+
+
+def test_bad_keys_of_free_name_tables_are_quoted(tmp_path: Path) -> None:
+    from decosim.system import parse_system
+
+    t = controlled()
+    t["components"][1]["parameters"][" m"] = 1.0
+    t["cases"][1]["parameters"] = {"floor1": {"body.m": math.nan}}
+    with pytest.raises(ConfigError) as info:
+        parse_system(t, "tower.toml")
+    lines = str(info.value).splitlines()
+    assert lines == [
+        "tower.toml: components[1] (floor1).parameters[' m']: expected a non-empty variable name without "
+        "surrounding spaces, got ' m'",
+        "tower.toml: cases[1] (passive).parameters.floor1['body.m']: expected a finite number, got nan",
+    ]

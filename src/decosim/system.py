@@ -479,6 +479,12 @@ def _where(loc: tuple[Any, ...], data: Any) -> str:
                 tag = {"components": "type", "faults": "kind"}.get(str(parent))
                 if tag is not None:
                     skip = node.get(tag)  # pydantic puts the union tag into the location
+        elif el == "[key]":  # the key itself is wrong: it is already the last part
+            continue
+        elif parts and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*", str(el)):
+            parts[-1] += f"[{str(el)!r}]"  # a key that is no identifier: parameters[' m']
+            parent = el
+            node = node.get(el) if isinstance(node, dict) else None
         else:
             parts.append(str(el))
             parent = el
