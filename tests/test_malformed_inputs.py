@@ -731,7 +731,9 @@ ROWS: list[Row] = [
         ConfigError,
         ("colour",),
     ),
-    api_row("api-load-system-int", lambda t: __import__("decosim").load_system(42), ConfigError, ("path", "42")),
+    api_row(
+        "api-load-system-int", lambda t: __import__("decosim").load_system(42), ConfigError, ("path", "42")
+    ),
     api_row(
         "api-parse-system-string", lambda t: __import__("decosim").parse_system("name = 1"), ConfigError, ()
     ),
