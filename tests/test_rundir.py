@@ -158,7 +158,8 @@ def test_finished_run_folder_and_open_run(done: Path, floor_fmu) -> None:
         ref = m.run(sysm.stop, sysm.cases[0], sysm.faults)
     np.testing.assert_array_equal(one["floor3.x"].to_numpy(), ref["floor3.x"])
     with pytest.raises(ConfigError, match=r"floor9\.x"):
-        run.read_case("no damper", ["floor9.x"])
+        run.frame(columns=["floor9.x"])
+    assert list(run.read_case("no damper", ["floor9.x", "floor1.x"]).columns) == ["time", "floor1.x"]
     with pytest.raises(ConfigError, match="no case 'x'"):
         run.frame(cases=["x"])
     m = run.metrics

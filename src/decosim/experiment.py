@@ -349,9 +349,15 @@ def _prepare(system: Any, selected: Sequence[Any], folder: RunFolderWriter, stop
                     master.check_case(system.stop, case, system.faults, every=every)
             report = None
             if getattr(system, "coupling_check", True) and importlib.util.find_spec("decosim.coupling"):
+                import inspect
+
                 from decosim.coupling import check_coupling  # type: ignore[import-not-found]
 
-                report = check_coupling(system, asm)  # contract 4: raises CouplingError
+                kw = {}
+                if "cases" in inspect.signature(check_coupling).parameters:
+                    kw["cases"] = [c.name for c in selected]
+                with keep_cwd():
+                    report = check_coupling(system, asm, **kw)  # contract 4: raises CouplingError
             folder.write_json("gains.json", asm.designs)
             folder.save(phase="cases", coupling=report)
         except BaseException:

@@ -818,7 +818,9 @@ class RunFolder:
     def read_case(self, case: str, columns: Sequence[str] | None = None) -> Any:
         """``time`` plus the requested recorded columns (all when None) of one case.
 
-        A case without rows (failed before its first one) gives an empty table.
+        Requested columns that were not recorded are left out (a plant family asks
+        for every column it can use; :meth:`frame` is strict). A case without rows
+        (failed before its first one) gives an empty table.
         """
         import pandas as pd
         import pyarrow.parquet as pq
@@ -829,11 +831,7 @@ class RunFolder:
             return pd.DataFrame({c: pd.Series(dtype=float) for c in (cols or ["time"])})
         if cols is not None:
             known = set(pq.read_schema(info.file).names)
-            bad = [c for c in cols if c not in known]
-            if bad:
-                raise ConfigError(
-                    f"{info.file}: no column(s) {bad} (recorded: {', '.join(sorted(known - {'case'}))})"
-                )
+            cols = [c for c in cols if c in known]
         table = pq.read_table(info.file, columns=cols)
         if "case" in table.column_names:
             table = table.drop(["case"])
@@ -852,6 +850,13 @@ class RunFolder:
         import pandas as pd
 
         names = list(self.case_names) if cases is None else [self._case(c).name for c in cases]
+        if columns is not None:
+            known = set(self.columns)
+            bad = [c for c in columns if c not in known and c != "time"]
+            if bad:
+                raise ConfigError(
+                    f"{self.path}: no recorded column(s) {bad} (recorded: {', '.join(sorted(known))})"
+                )
         parts = [self.read_case(c, columns) for c in names]
         if not parts:
             return pd.DataFrame(columns=["time", "case"])
