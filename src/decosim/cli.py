@@ -315,6 +315,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"decosim: running {system.name} ({len(system.cases)} case(s), {system.n_steps} steps "
         f"of {system.step:g} s) -> {out}"
     )
+    args.run_folder = out  # named by the error report of a failed run
     from decosim.errors import SimulationError
 
     try:
@@ -645,7 +646,9 @@ def _run_command(args: argparse.Namespace, argv: Sequence[str]) -> int:
         print(f"decosim: interrupted: {_crash.one_line(exc)}", file=sys.stderr)
         return _crash.EXIT_SIGTERM if signum == signal.SIGTERM else _crash.EXIT_SIGINT
     except errors.SimulationError as exc:
-        print(f"decosim: error: {exc}\n(partial results were kept on disk)", file=sys.stderr)
+        folder = getattr(args, "run_folder", None)
+        kept = f"in {folder} (see `decosim status {folder}`)" if folder is not None else "on disk"
+        print(f"decosim: error: {exc}\n(partial results were kept {kept})", file=sys.stderr)
         return _crash.EXIT_SIMULATION
     except errors.DecosimError as exc:
         print(f"decosim: error: {exc}", file=sys.stderr)
