@@ -160,14 +160,16 @@ def test_run_options_for_recording_and_the_coupling_check(
     seen = _capture_run(monkeypatch)
     argv = ["run", "building-quick", "--out", str(tmp_path / "o"), "--no-figures"]
     with pytest.raises(_Captured):
-        main([*argv, "--every", "10", "--float32", "--no-coupling-check"])
+        main([*argv, "--every", "10", "--float32", "--no-coupling-check", "--overwrite"])
     system = seen["system"]
     assert system.record_every == 10
     assert system.record_precision == "float32"
     assert system.coupling_check is False
     assert seen["figures"] is False
+    assert seen["overwrite"] is True
     # without the options: the system file's values
     with pytest.raises(_Captured):
         main(argv)
     system = seen["system"]
     assert (system.record_every, system.record_precision, system.coupling_check) == (1, "float64", True)
+    assert seen["overwrite"] is False
