@@ -275,8 +275,6 @@ def _summary_table(system: Any, metrics: Any) -> str | None:
 
 # -- commands --------------------------------------------------------------------------
 def cmd_run(args: argparse.Namespace) -> int:
-    import inspect
-
     from decosim.errors import ConfigError
     from decosim.experiment import run_system
 
@@ -306,11 +304,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         "cases": args.case,
         "figures": not args.no_figures,
         "progress": not args.no_progress,
+        "overwrite": args.overwrite,
     }
-    if "overwrite" in inspect.signature(run_system).parameters:
-        kwargs["overwrite"] = args.overwrite
-    elif args.overwrite:
-        raise ConfigError("--overwrite: not supported by this version's run_system")
     print(
         f"decosim: running {system.name} ({len(system.cases)} case(s), {system.n_steps} steps "
         f"of {system.step:g} s) -> {out}"
