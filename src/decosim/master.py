@@ -16,8 +16,12 @@ Each communication step ``k`` (time ``t_k = t0 + k*h``, integer ``k``, no drift)
    :attr:`RunPlan.visits` (topological over direct feedthrough); a visit
    gathers the unit's connected inputs from the value buffer (with the
    connection's factor/offset and any fault manipulator), sets them and reads
-   the outputs back into the buffer. The whole buffer is then checked for
-   non-finite values (:class:`~decosim.errors.DivergenceError`).
+   the outputs back into the buffer; then the inputs of units without
+   feedthrough are gathered, and units with feedthrough that read an input
+   before its source was resolved (:attr:`RunPlan.refresh`) gather and set
+   their inputs again, so every unit steps with the inputs of ``t_k``. Every
+   unit's outputs are checked for non-finite values as they are read
+   (:class:`~decosim.errors.DivergenceError`).
 2. *Record* the selected signals at every ``every``-th point (``k % every == 0``;
    ``every`` must divide the number of steps, so the last point is recorded and
    the rows form a uniform grid of spacing ``every * h``).
@@ -261,6 +265,11 @@ class RunPlan:
         Resolution order at a communication point.
     held : tuple of int
         Units without feedthrough whose inputs are gathered at ``t_k`` after the visits.
+    refresh : tuple of int
+        Units with feedthrough whose last visit came before the last visit of
+        one of their sources: the inputs they were set then are not all those
+        of ``t_k`` (an input they have no feedthrough on, read before its source
+        was resolved), so they are gathered and set again after the visits.
     step_order : tuple of int
         Order of ``do_step`` (Jacobi: system order; Gauss-Seidel: sources, then resolution order).
     faults : tuple of FaultPlan
@@ -283,6 +292,7 @@ class RunPlan:
     units: tuple[UnitPlan, ...]
     visits: tuple[Visit, ...]
     held: tuple[int, ...]
+    refresh: tuple[int, ...]
     step_order: tuple[int, ...]
     faults: tuple[FaultPlan, ...]
     parameters: Mapping[str, Mapping[str, Any]]
@@ -545,6 +555,15 @@ class Master:
             )
         visits = tuple(Visit(index[n], bool(s)) for n, s in zip(graph.visits, graph.visit_sets, strict=True))
         held = tuple(p.index for p in uplans if not p.feedthrough)
+        last_visit = {n: i for i, n in enumerate(graph.visits)}
+        refresh = tuple(
+            p.index
+            for p in uplans
+            if p.feedthrough
+            and any(
+                src_unit[j] in last_visit and last_visit[src_unit[j]] > last_visit[p.name] for j in p.sources
+            )
+        )
         # -- record
         names = self._record_names
         rec_idx = np.array([graph.slots.get(n, -1) for n in names], dtype=np.intp)
@@ -563,6 +582,7 @@ class Master:
             units=tuple(uplans),
             visits=visits,
             held=held,
+            refresh=refresh,
             step_order=tuple(index[n] for n in step_names),
             faults=tuple(fault_plans),
             parameters=MappingProxyType({k: MappingProxyType(v) for k, v in parameters.items()}),
@@ -771,6 +791,7 @@ def run_python(
     ]
     visits = [(units[v.unit], v.sets_inputs) for v in plan.visits]
     held = [units[i] for i in plan.held]
+    refresh = [units[i] for i in plan.refresh]
     step_order = [units[i] for i in plan.step_order]
     rec_idx = plan.record.index
     rec_ok = rec_idx >= 0
@@ -817,6 +838,9 @@ def run_python(
                 buf[up[5]] = y
             for up in held:  # inputs of units without feedthrough, at t_k
                 gather(up, t, buf)
+            for up in refresh:  # inputs read before their source was resolved, again at t_k
+                gather(up, t, buf)
+                up[0].set_inputs(buf[up[1]])
             # 2. record
             if k % every == 0:
                 row = block[writer.filled]

@@ -74,6 +74,8 @@ typedef struct {
     const uint8_t *visit_sets;
     int32_t n_held;
     const int32_t *held;
+    int32_t n_refresh;
+    const int32_t *refresh; /* feedthrough units set again after the visits */
     int32_t n_step;
     const int32_t *step_order;
     int32_t jacobi;
@@ -260,6 +262,10 @@ int decosim_run(plan_t *p, int64_t k_stop)
             TRY(outputs_finite(p, idx, k));
         }
         for (int32_t j = 0; j < p->n_held; j++) gather(p, &p->units[p->held[j]], k, t);
+        for (int32_t j = 0; j < p->n_refresh; j++) {
+            gather(p, &p->units[p->refresh[j]], k, t);
+            TRY(set_inputs(p, p->refresh[j]));
+        }
         /* 2. record */
         if (k % p->rec_every == 0) {
             double *row = p->rec + p->rec_n * (int64_t)p->n_rec;

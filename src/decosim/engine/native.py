@@ -130,6 +130,8 @@ class _Plan(ct.Structure):
         ("visit_sets", _p),
         ("n_held", _i32),
         ("held", _p),
+        ("n_refresh", _i32),
+        ("refresh", _p),
         ("n_step", _i32),
         ("step_order", _p),
         ("jacobi", _i32),
@@ -387,6 +389,8 @@ def run(
         cplan.visit_sets = _arr([v.sets_inputs for v in plan.visits], np.uint8, keep)
         cplan.n_held = len(plan.held)
         cplan.held = _arr(plan.held, np.int32, keep)
+        cplan.n_refresh = len(plan.refresh)
+        cplan.refresh = _arr(plan.refresh, np.int32, keep)
         cplan.n_step = len(plan.step_order)
         cplan.step_order = _arr(plan.step_order, np.int32, keep)
         cplan.jacobi = int(plan.jacobi)

@@ -1,0 +1,642 @@
+r"""Is the communication step stable? The linear map of one co-simulation step.
+
+A co-simulation with a too long communication step can be unstable although
+the coupled system is stable (issue "Trustworthy runs": ``step = 0.05`` on
+the 3-floor building drifts by 40 m). :func:`check_coupling` finds that before
+the first step, from the linearised units, and says the largest safe step.
+
+The map of one step
+-------------------
+For every case the master's :class:`~decosim.master.RunPlan` (the same visits,
+step order, interpolation flags and connection factors the executors use) is
+executed once *symbolically*, with every value a row vector over the
+co-simulation state ``z_k``:
+
+- **Resolution at t_k**: the outputs ``y = C x + D u`` visit by visit, the
+  inputs gathered with the connections' factors (offsets and faults do not
+  enter a linear map of deviations).
+- **Step**: Jacobi: every unit steps with the inputs of ``t_k``; Gauss-Seidel:
+  in the master's step order, continuous non-interpolating units gather the
+  newest values (outputs already advanced by the units before them), sampled
+  units and interpolating units take their ``t_k`` inputs.
+- **Input interpolation** (``inputs = "linear"``): interpolating units get the
+  slope ``(ahead - behind) * factor / h`` of every continuous source, exactly
+  as :func:`decosim.master.run_python` forms it: interpolated from ``t_k`` to
+  ``t_k+1`` for a source already stepped, else extrapolated from ``t_k-1`` and
+  ``t_k``. The extrapolation needs the previous point, so then the state is
+  augmented, ``z_k = [x_k; x_k-1]`` (else ``z_k = x_k``).
+- **An FMU's own step** is modelled as what the FMU does: the decosim FMU
+  framework integrates with fixed RK4 sub-steps no longer than its parameter
+  ``max_step`` (inputs ``u + du (t - t_k)`` at the stages, the input advanced
+  by ``du h`` after the step). RK4 applied to the autonomous augmented system
+  ``d/dt [x; u; du] = [[A, B, 0], [0, 0, I], [0, 0, 0]] [x; u; du]`` is
+  exactly that, so ``[Phi, Gamma_0, Gamma_1]`` is the first block row of
+  ``R(dt M)^n`` with ``R`` the RK4 stability polynomial,
+  ``n = ceil(h / max_step)``, ``dt = h / n`` (``discretisation="rk4"``,
+  the default; ``"exact"`` uses ``expm(h M)``, for FMUs of other tools).
+  Python units that declare a linear model (``linear_model()``) step exactly.
+
+The spectral radius ``rho_cosim`` of ``z_k+1 = M(h) z_k`` is compared with
+that of the monolithic model, ``rho_mono = max |eig(expm(A_mono h))|``
+(``A_mono``: every linearised unit, all connections closed algebraically, as
+:mod:`decosim.linear_system` does for the plants). A step is refused
+(:class:`~decosim.errors.CouplingError`) when the monolithic model is
+asymptotically stable (``rho_mono < 1``) and ``rho_cosim >= 1 - margin``.
+The largest safe step is found on the same map: a geometric scan (ratio
+1.25) from the configured step towards the first unsafe step, then
+bisection to a relative 1e-6.
+
+What is linearised
+------------------
+- FMUs: :func:`~decosim.linearize.linearize_fmu` at the start values with the
+  case's parameters (exact directional derivatives where the FMU provides
+  them); outputs depend only on the inputs the FMU declares as direct
+  feedthrough (the rest of ``D`` is zero, consistently with the graph).
+- Records are exogenous: no deviation.
+- ISMC controllers: their linear part ``u = k [x; w]`` (the LMI state feedback,
+  also ``u_lin``). The switching term ``u_ism`` is a bounded input
+  (``|u_ism| <= mu``) acting like a disturbance and is left out, as is the
+  integral inside ``sigma`` (not fed back except through ``u_ism``).
+- Units with neither an FMU nor a declared linear model are treated as
+  exogenous (their outputs are not perturbed) and listed in
+  :attr:`CaseCoupling.unmodelled`; the check then covers the rest of the loop.
+- Faults are not modelled (the nominal loop); every case is checked with its
+  own parameters and disabled units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from decosim.errors import ConfigError, CouplingError
+from decosim.master import Master, RunPlan, UnitPlan
+from decosim.system import CaseSpec
+
+__all__ = [
+    "CaseCoupling",
+    "CouplingReport",
+    "LinearUnit",
+    "check_coupling",
+    "coupling_of_case",
+    "linear_units",
+    "monolithic_matrix",
+    "spectral_radius",
+    "step_map",
+]
+
+_DISCRETISATIONS = ("rk4", "exact")
+
+
+# --------------------------------------------------------------------------- data
+@dataclass(frozen=True)
+class LinearUnit:
+    """The linear form of one enabled unit, over its bound inputs.
+
+    Attributes
+    ----------
+    name : str
+        Instance name.
+    kind : {"dynamic", "static", "exogenous"}
+        ``x' = A x + B u, y = C x + D u``; ``y = D u``; or no deviation at all.
+    A, B, C, D : ndarray
+        Matrices (``A``, ``B``, ``C`` empty for static and exogenous units);
+        ``B`` and ``D`` columns follow the bound inputs of the plan.
+    discretisation : {"rk4", "exact"}
+        How the unit's own step is modelled.
+    max_step : float
+        Largest RK4 sub-step (``inf``: one sub-step per communication step).
+    """
+
+    name: str
+    kind: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    discretisation: str = "exact"
+    max_step: float = math.inf
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+
+@dataclass(frozen=True)
+class CaseCoupling:
+    """The coupling check of one case.
+
+    Attributes
+    ----------
+    case : str
+        Case name.
+    rho_cosim, rho_monolithic : float
+        Spectral radii of one co-simulation step and of ``expm(A_mono h)``.
+    step : float
+        The configured communication step [s].
+    largest_safe_step : float
+        Largest step with ``rho_cosim < 1 - margin`` [s] (``inf`` if none was
+        found up to 1e3 times the step; nan if the monolithic model is not stable).
+    ok : bool
+        False if the step makes the stable monolithic model unstable.
+    monolithic_stable : bool
+        ``max Re eig(A_mono) < 0``.
+    unmodelled : tuple of str
+        Enabled units without a linear form (treated as exogenous).
+    """
+
+    case: str
+    rho_cosim: float
+    rho_monolithic: float
+    step: float
+    largest_safe_step: float
+    ok: bool
+    monolithic_stable: bool
+    unmodelled: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class CouplingReport:
+    """What :func:`check_coupling` found (contract 4).
+
+    The scalar fields are those of the worst case (the failing one, else the
+    one with the smallest largest safe step); ``cases`` holds every case.
+
+    Attributes
+    ----------
+    rho_cosim, rho_monolithic, step, largest_safe_step, ok : see :class:`CaseCoupling`
+    message : str
+        One line for the user.
+    case : str
+        The worst case.
+    scheme, inputs, discretisation : str
+        What was modelled.
+    cases : tuple of CaseCoupling
+        Every checked case.
+    """
+
+    rho_cosim: float
+    rho_monolithic: float
+    step: float
+    largest_safe_step: float
+    ok: bool
+    message: str
+    case: str = ""
+    scheme: str = ""
+    inputs: str = ""
+    discretisation: str = "rk4"
+    cases: tuple[CaseCoupling, ...] = field(default=())
+
+
+# --------------------------------------------------------------------------- linear forms
+def _fmu_linear(up: UnitPlan, params: Mapping[str, Any], discretisation: str, cache: dict) -> LinearUnit:
+    from decosim.linearize import linearize_fmu, state_names
+
+    u: Any = up.unit
+    key = (str(u.path), tuple(sorted((k, repr(v)) for k, v in params.items())))
+    lm = cache.get(key)
+    if lm is None:
+        lm = linearize_fmu(
+            u.path,
+            states=state_names(u.model_description),
+            inputs=u.inputs,
+            outputs=u.outputs,
+            parameters=dict(params),
+        )
+        cache[key] = lm
+    cols = [lm.inputs.index(b) for b in up.bound]
+    B = lm.B[:, cols]
+    D = lm.D[:, cols].copy()
+    for i, y in enumerate(lm.outputs):  # only declared feedthrough (the graph's view)
+        ft = set(u.feedthrough.get(y, ()))
+        for j, b in enumerate(up.bound):
+            if b not in ft:
+                D[i, j] = 0.0
+    max_step = math.inf
+    if discretisation == "rk4":
+        var = {v.name: v for v in u.model_description.modelVariables}.get("max_step")
+        if "max_step" in params:
+            max_step = float(params["max_step"])
+        elif var is not None and var.start is not None:
+            max_step = float(var.start)
+    return LinearUnit(up.name, "dynamic", lm.A, B, lm.C, D, discretisation, max_step)
+
+
+def _ismc_linear(up: UnitPlan) -> LinearUnit:
+    u: Any = up.unit
+    k = np.asarray(u.params.k, float)  # m x len(inputs)
+    m = k.shape[0]
+    cols = [u.inputs.index(b) for b in up.bound]
+    D = np.zeros((len(u.outputs), len(cols)))
+    D[0:m] = k[:, cols]  # u
+    D[2 * m : 3 * m] = k[:, cols]  # u_lin
+    return LinearUnit(
+        up.name, "static", np.zeros((0, 0)), np.zeros((0, len(cols))), np.zeros((len(u.outputs), 0)), D
+    )
+
+
+def _declared_linear(up: UnitPlan) -> LinearUnit:
+    lm = up.unit.linear_model()  # type: ignore[attr-defined]
+    cols = [list(lm.inputs).index(b) for b in up.bound]
+    A, C = np.atleast_2d(lm.A), np.asarray(lm.C, float)
+    n = A.shape[0] if A.size else 0
+    B = np.asarray(lm.B, float).reshape(n, -1)[:, cols] if n else np.zeros((0, len(cols)))
+    D = np.asarray(lm.D, float).reshape(len(up.unit.outputs), -1)[:, cols]
+    kind = "dynamic" if n else "static"
+    return LinearUnit(up.name, kind, A if n else np.zeros((0, 0)), B, C.reshape(len(up.unit.outputs), n), D)
+
+
+def linear_units(
+    plan: RunPlan, discretisation: str = "rk4", cache: dict | None = None
+) -> tuple[dict[str, LinearUnit], tuple[str, ...]]:
+    """Linear form of every enabled unit of ``plan`` (see the module docstring).
+
+    Returns
+    -------
+    units : dict of str to LinearUnit
+    unmodelled : tuple of str
+        Units treated as exogenous for want of a linear form (records are not listed).
+    """
+    from decosim.controllers.ismc import IsmcController
+    from decosim.fmu_unit import FmuUnit
+    from decosim.records import RecordUnit
+
+    if discretisation not in _DISCRETISATIONS:
+        raise ConfigError(
+            f"coupling: discretisation must be one of {_DISCRETISATIONS}, got {discretisation!r}"
+        )
+    cache = {} if cache is None else cache
+    out: dict[str, LinearUnit] = {}
+    unmodelled = []
+    for up in plan.units:
+        u = up.unit
+        n_out = len(u.outputs)
+        if isinstance(u, FmuUnit):
+            out[up.name] = _fmu_linear(up, plan.parameters.get(up.name, {}), discretisation, cache)
+        elif isinstance(u, IsmcController):
+            out[up.name] = _ismc_linear(up)
+        elif callable(getattr(u, "linear_model", None)):
+            out[up.name] = _declared_linear(up)
+        else:
+            if not isinstance(u, RecordUnit):
+                unmodelled.append(up.name)
+            nb = len(up.bound)
+            out[up.name] = LinearUnit(
+                up.name,
+                "exogenous",
+                np.zeros((0, 0)),
+                np.zeros((0, nb)),
+                np.zeros((n_out, 0)),
+                np.zeros((n_out, nb)),
+            )
+    return out, tuple(unmodelled)
+
+
+# --------------------------------------------------------------------------- maps
+def _layout(plan: RunPlan, lin: Mapping[str, LinearUnit]) -> tuple[dict[str, slice], int]:
+    blocks, off = {}, 0
+    for up in plan.units:
+        n = lin[up.name].n
+        blocks[up.name] = slice(off, off + n)
+        off += n
+    return blocks, off
+
+
+def _unit_step(L: LinearUnit, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``x_k+1 = Phi x_k + G0 u + G1 du`` of a dynamic unit over ``h``."""
+    n, m = L.n, L.B.shape[1]
+    M = np.zeros((n + 2 * m, n + 2 * m))
+    M[:n, :n] = L.A
+    M[:n, n : n + m] = L.B
+    M[n : n + m, n + m :] = np.eye(m)
+    if L.discretisation == "rk4":
+        n_sub = max(1, math.ceil(h / L.max_step - 1e-9)) if math.isfinite(L.max_step) else 1
+        dt = h / n_sub
+        X = dt * M
+        X2 = X @ X
+        R = np.eye(len(M)) + X + X2 / 2 + X2 @ X / 6 + X2 @ X2 / 24
+        P = np.linalg.matrix_power(R, n_sub)
+    else:
+        P = sla.expm(h * M)
+    return P[:n, :n], P[:n, n : n + m], P[:n, n + m :]
+
+
+def _uses_previous(plan: RunPlan) -> bool:
+    for up in plan.units:
+        ip = up.interpolation
+        if ip is not None and bool(np.any(ip.continuous & ~ip.fresh)):
+            return True
+    return False
+
+
+def _gather(up: UnitPlan, B: np.ndarray) -> np.ndarray:
+    vals = B[up.sources]
+    if up.factor is not None:
+        vals = vals * up.factor[:, None]
+    return vals
+
+
+def step_map(plan: RunPlan, lin: Mapping[str, LinearUnit], h: float | None = None) -> np.ndarray:
+    """The matrix ``M`` of ``z_k+1 = M z_k`` for one co-simulation step of length ``h``.
+
+    ``z_k = x_k`` (the states of the dynamic units, in plan order), or
+    ``[x_k; x_k-1]`` when some input is extrapolated (module docstring).
+    """
+    h = plan.step if h is None else float(h)
+    blocks, nx = _layout(plan, lin)
+    aug = _uses_previous(plan)
+    nz = 2 * nx if aug else nx
+    Xk = np.zeros((nx, nz))
+    Xk[:, :nx] = np.eye(nx)
+
+    def resolve(X: np.ndarray) -> np.ndarray:
+        Bf = np.zeros((plan.size, nz))
+        for up in plan.units:  # outputs' state part (what a buffer read before the visit holds)
+            L = lin[up.name]
+            if L.kind == "dynamic":
+                Bf[up.outputs] = L.C @ X[blocks[up.name]]
+        for v in plan.visits:
+            up = plan.units[v.unit]
+            L = lin[up.name]
+            U = np.zeros((len(up.bound), nz))
+            if v.sets_inputs:
+                Bf[up.inputs] = _gather(up, Bf)
+                U = Bf[up.inputs]
+            y = L.D @ U
+            if L.kind == "dynamic":
+                y = y + L.C @ X[blocks[up.name]]
+            Bf[up.outputs] = y
+        for i in (*plan.held, *plan.refresh):
+            up = plan.units[i]
+            Bf[up.inputs] = _gather(up, Bf)
+        return Bf
+
+    Bk = resolve(Xk)
+    if aug:
+        Xp = np.zeros((nx, nz))
+        Xp[:, nx:] = np.eye(nx)
+        Bp = resolve(Xp)
+    else:
+        Bp = Bk
+    maps = {name: _unit_step(L, h) for name, L in lin.items() if L.kind == "dynamic"}
+    Xn = np.zeros((nx, nz))
+
+    def slope(up: UnitPlan, Bcur: np.ndarray) -> np.ndarray:
+        ip = up.interpolation
+        if ip is None:
+            return np.zeros((len(up.bound), nz))
+        src = up.sources
+        fresh = ip.fresh[:, None]
+        ahead = np.where(fresh, Bcur[src], Bk[src])
+        behind = np.where(fresh, Bk[src], Bp[src])
+        fac = up.factor if up.factor is not None else np.ones(len(src))
+        return (ahead - behind) * (fac * ip.continuous / h)[:, None]
+
+    def advance(up: UnitPlan, U: np.ndarray, dU: np.ndarray) -> None:
+        if up.name in maps:
+            Phi, G0, G1 = maps[up.name]
+            sl = blocks[up.name]
+            Xn[sl] = Phi @ Xk[sl] + G0 @ U + G1 @ dU
+
+    if plan.jacobi:
+        for i in plan.step_order:
+            up = plan.units[i]
+            advance(up, Bk[up.inputs], slope(up, Bk))
+    else:
+        B = Bk.copy()
+        for i in plan.step_order:
+            up = plan.units[i]
+            L = lin[up.name]
+            if not up.continuous or up.interpolation is not None:
+                U = B[up.inputs]
+                dU = slope(up, B)
+            else:
+                B[up.inputs] = _gather(up, B)
+                U = B[up.inputs]
+                dU = np.zeros_like(U)
+            advance(up, U, dU)
+            if L.kind == "dynamic":
+                u_after = U + h * dU if up.interpolation is not None else U
+                B[up.outputs] = L.C @ Xn[blocks[up.name]] + L.D @ u_after
+            elif L.kind == "static":
+                B[up.outputs] = L.D @ U
+            else:
+                B[up.outputs] = 0.0
+    if not aug:
+        return Xn
+    M = np.zeros((nz, nz))
+    M[:nx] = Xn
+    M[nx:, :nx] = np.eye(nx)
+    return M
+
+
+def monolithic_matrix(plan: RunPlan, lin: Mapping[str, LinearUnit]) -> np.ndarray:
+    """``A_mono``: all linearised units with the connections closed algebraically.
+
+    With the buffer ``b`` (outputs and connected inputs), ``b = C x + (D + F) b``
+    (``F`` the connections with their factors, ``D`` the units' feedthrough),
+    so ``b = (I - D - F)^{-1} C x`` and ``x' = A x + B b``.
+    """
+    blocks, nx = _layout(plan, lin)
+    size = plan.size
+    Cb = np.zeros((size, nx))
+    DF = np.zeros((size, size))
+    A = np.zeros((nx, nx))
+    Bb = np.zeros((nx, size))
+    for up in plan.units:
+        L = lin[up.name]
+        sl = blocks[up.name]
+        rows = np.arange(up.outputs.start, up.outputs.stop)
+        cols = np.arange(up.inputs.start, up.inputs.stop)
+        if L.kind == "dynamic":
+            A[sl, sl] = L.A
+            Bb[sl, up.inputs] = L.B
+            Cb[up.outputs, sl] = L.C
+        if L.kind != "exogenous" and len(cols):
+            DF[np.ix_(rows, cols)] = L.D
+        fac = up.factor if up.factor is not None else np.ones(len(cols))
+        for j, (c, s) in enumerate(zip(cols, up.sources, strict=True)):
+            DF[c, s] += fac[j]
+    Mx = np.eye(size) - DF
+    if np.linalg.matrix_rank(Mx) < size:
+        raise ConfigError("coupling: the linearised direct feedthrough forms a singular algebraic loop")
+    return A + Bb @ np.linalg.solve(Mx, Cb)
+
+
+def spectral_radius(M: np.ndarray) -> float:
+    """``max |eig(M)|`` (0 for an empty matrix)."""
+    if M.size == 0:
+        return 0.0
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+# --------------------------------------------------------------------------- the check
+def _largest_safe(rho, h0: float, limit: float) -> float:
+    """Largest ``h`` with ``rho(h) < limit``, searched from ``h0`` (scan, then bisection)."""
+    ratio = 1.25
+    if rho(h0) < limit:
+        lo, hi = h0, h0 * ratio
+        while rho(hi) < limit:
+            lo, hi = hi, hi * ratio
+            if hi > 1e3 * h0:
+                return math.inf
+    else:
+        hi, lo = h0, h0 / ratio
+        while rho(lo) >= limit:
+            hi, lo = lo, lo / ratio
+            if lo < 1e-6 * h0:
+                return 0.0
+    while hi - lo > 1e-6 * lo:
+        mid = 0.5 * (lo + hi)
+        if rho(mid) < limit:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def coupling_of_case(
+    master: Master,
+    case: CaseSpec | None = None,
+    *,
+    step: float | None = None,
+    margin: float = 1e-6,
+    discretisation: str = "rk4",
+    cache: dict | None = None,
+) -> CaseCoupling:
+    """The coupling check of one case of ``master`` (its scheme, inputs and step).
+
+    Parameters
+    ----------
+    master : Master
+        Units, wiring, scheme and input interpolation.
+    case : CaseSpec, optional
+        Parameters and disabled units (default: nominal).
+    step : float, optional
+        The step to judge (default ``master.step``).
+    margin : float
+        ``rho_cosim >= 1 - margin`` is unsafe.
+    discretisation : {"rk4", "exact"}
+        How FMUs step (module docstring).
+    cache : dict, optional
+        Linearisations by FMU and parameters, shared between cases.
+    """
+    plan = master.plan(master.step, case)
+    lin, unmodelled = linear_units(plan, discretisation, cache)
+    h = master.step if step is None else float(step)
+    A_mono = monolithic_matrix(plan, lin)
+    eig = np.linalg.eigvals(A_mono) if A_mono.size else np.zeros(0)
+    re_max = float(np.max(eig.real)) if eig.size else -math.inf
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(eig)))) if eig.size else 0.0
+    stable = re_max < -tol
+    rho_mono = math.exp(h * re_max) if eig.size else 0.0
+
+    def rho(hh: float) -> float:
+        return spectral_radius(step_map(plan, lin, hh))
+
+    rho_co = rho(h)
+    limit = 1.0 - margin
+    if stable:
+        safe = _largest_safe(rho, h, limit)
+        ok = rho_co < limit
+    else:
+        safe, ok = math.nan, True
+    return CaseCoupling(plan.case.name, rho_co, rho_mono, h, safe, ok, stable, unmodelled)
+
+
+def check_coupling(
+    system: Any,
+    asm: Any,
+    *,
+    cases: Sequence[str] | None = None,
+    margin: float = 1e-6,
+    discretisation: str = "rk4",
+    raise_on_failure: bool = True,
+) -> CouplingReport:
+    """Check that the system's communication step keeps every case's coupling stable.
+
+    Parameters
+    ----------
+    system : SystemSpec
+        Step, scheme, inputs, connections and cases.
+    asm : Assembly
+        The units (:func:`decosim.assembly.assemble`).
+    cases : sequence of str, optional
+        Only these cases (default: all).
+    margin, discretisation
+        See :func:`coupling_of_case`.
+    raise_on_failure : bool
+        Raise :class:`CouplingError` when a case fails (default), else return the report.
+
+    Returns
+    -------
+    CouplingReport
+
+    Raises
+    ------
+    CouplingError
+        The step makes a stable case unstable; the message names the case, the
+        spectral radii and the largest safe step.
+    """
+    master = Master(asm.units, system.connections, system.step, system.scheme, None, system.inputs, "python")
+    selected = [c for c in system.cases if cases is None or c.name in cases]
+    cache: dict = {}
+    seen: dict[tuple, CaseCoupling] = {}
+    results = []
+    for c in selected:
+        params = sorted((k, sorted(v.items())) for k, v in c.parameters.items())
+        key = (tuple(sorted(c.disable)), repr(params))
+        if key in seen:
+            r = seen[key]
+            results.append(dataclasses.replace(r, case=c.name))
+            continue
+        r = coupling_of_case(master, c, margin=margin, discretisation=discretisation, cache=cache)
+        seen[key] = r
+        results.append(r)
+    if not results:
+        raise ConfigError("coupling: no case selected")
+    failing = [r for r in results if not r.ok]
+    if failing:
+        worst = failing[0]
+    else:
+        worst = min(results, key=lambda r: r.largest_safe_step if r.monolithic_stable else math.inf)
+    where = f"{system.source}: " if getattr(system, "source", None) else ""
+    mode = f"{system.scheme}, inputs {system.inputs!r}"
+    if failing:
+        msg = (
+            f"{where}[simulation] step = {system.step:g} s makes the co-simulation of case "
+            f"{worst.case!r} unstable: spectral radius of one step {worst.rho_cosim:.6g} >= 1 "
+            f"({mode}), while the monolithic model is stable ({worst.rho_monolithic:.6g}); "
+            f"the largest safe step is {worst.largest_safe_step:.4g} s "
+            "(set [simulation] coupling_check = false to run anyway)"
+        )
+    else:
+        safe = worst.largest_safe_step
+        msg = (
+            f"coupling stable at step {system.step:g} s ({mode}): spectral radius {worst.rho_cosim:.9g} "
+            f"(monolithic {worst.rho_monolithic:.9g}) in case {worst.case!r}; largest safe step "
+            + (f"{safe:.4g} s" if math.isfinite(safe) else "not bounded")
+        )
+    report = CouplingReport(
+        rho_cosim=worst.rho_cosim,
+        rho_monolithic=worst.rho_monolithic,
+        step=system.step,
+        largest_safe_step=worst.largest_safe_step,
+        ok=not failing,
+        message=msg,
+        case=worst.case,
+        scheme=system.scheme,
+        inputs=system.inputs,
+        discretisation=discretisation,
+        cases=tuple(results),
+    )
+    if failing and raise_on_failure:
+        raise CouplingError(msg, report)
+    return report
