@@ -51,6 +51,9 @@ class Graph:
         Buffer index of every signal ``inst.var`` (outputs and connected inputs).
     size : int
         Buffer length.
+    resolved_at : dict of str to int
+        For every output of an enabled unit, the index in ``visits`` of the
+        visit at which its value at ``t_k`` is final (its direct inputs set).
     """
 
     units: tuple[Unit, ...]
@@ -64,6 +67,7 @@ class Graph:
     visit_sets: tuple[bool, ...]
     slots: Mapping[str, int]
     size: int
+    resolved_at: Mapping[str, int]
 
 
 def _describe(unit: Unit, var: str, want: str) -> str:
@@ -219,6 +223,7 @@ def build_graph(
         visit_sets=tuple(visit_sets),
         slots=slots,
         size=pos,
+        resolved_at={f"{n[0]}.{n[1]}": i for i, batch in enumerate(batches) for n in batch},
     )
 
 

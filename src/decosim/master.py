@@ -266,10 +266,12 @@ class RunPlan:
     held : tuple of int
         Units without feedthrough whose inputs are gathered at ``t_k`` after the visits.
     refresh : tuple of int
-        Units with feedthrough whose last visit came before the last visit of
-        one of their sources: the inputs they were set then are not all those
-        of ``t_k`` (an input they have no feedthrough on, read before its source
-        was resolved), so they are gathered and set again after the visits.
+        Units with feedthrough whose last visit came before the visit that
+        resolves one of their sources: the inputs they were set then are not
+        all those of ``t_k`` (an input they have no feedthrough on, read before
+        its source was resolved), so they are gathered again after the visits (and set,
+        unless they gather and set them again before their step anyway:
+        Gauss-Seidel, continuous, not interpolating).
     step_order : tuple of int
         Order of ``do_step`` (Jacobi: system order; Gauss-Seidel: sources, then resolution order).
     faults : tuple of FaultPlan
@@ -556,13 +558,12 @@ class Master:
         visits = tuple(Visit(index[n], bool(s)) for n, s in zip(graph.visits, graph.visit_sets, strict=True))
         held = tuple(p.index for p in uplans if not p.feedthrough)
         last_visit = {n: i for i, n in enumerate(graph.visits)}
+        slot_name = {v: n for n, v in graph.slots.items()}
         refresh = tuple(
             p.index
             for p in uplans
             if p.feedthrough
-            and any(
-                src_unit[j] in last_visit and last_visit[src_unit[j]] > last_visit[p.name] for j in p.sources
-            )
+            and any(graph.resolved_at.get(slot_name[j], -1) > last_visit[p.name] for j in p.sources)
         )
         # -- record
         names = self._record_names
@@ -786,12 +787,19 @@ def run_python(
             p.feedthrough,
             None if p.interpolation is None else (p.interpolation.scale, p.interpolation.fresh),
             p.continuous,
+            np.zeros(p.outputs.stop - p.outputs.start),  # zeros . y is nan iff y has inf/nan
         )
         for p in plan.units
     ]
     visits = [(units[v.unit], v.sets_inputs) for v in plan.visits]
     held = [units[i] for i in plan.held]
-    refresh = [units[i] for i in plan.refresh]
+    # refreshed inputs are set at once unless the unit gathers and sets them again before
+    # its step anyway (Gauss-Seidel, continuous, no interpolation)
+    refresh = [
+        (units[i], jacobi_ or not plan.units[i].continuous or plan.units[i].interpolation is not None)
+        for i in plan.refresh
+        for jacobi_ in (plan.jacobi,)
+    ]
     step_order = [units[i] for i in plan.step_order]
     rec_idx = plan.record.index
     rec_ok = rec_idx >= 0
@@ -800,10 +808,9 @@ def run_python(
     jacobi = plan.jacobi
     writer = BlockWriter(plan, recorder)
     block = writer.block
-    isfinite = np.isfinite
 
     def gather(up, t: float, source: np.ndarray) -> None:
-        _, isl, src, fac, ofs, _, mans, _, _, _ = up
+        _, isl, src, fac, ofs, _, mans, _, _, _, _ = up
         vals = source[src]
         if fac is not None:
             vals = vals * fac
@@ -833,14 +840,15 @@ def run_python(
                     gather(up, t, buf)
                     u.set_inputs(buf[up[1]])
                 y = u.get_outputs()
-                if not isfinite(y).all():
+                if up[10].dot(y) != 0.0:
                     raise _first_bad(plan, up[5], y, k)
                 buf[up[5]] = y
             for up in held:  # inputs of units without feedthrough, at t_k
                 gather(up, t, buf)
-            for up in refresh:  # inputs read before their source was resolved, again at t_k
+            for up, sets in refresh:  # inputs read before their source was resolved, again at t_k
                 gather(up, t, buf)
-                up[0].set_inputs(buf[up[1]])
+                if sets:
+                    up[0].set_inputs(buf[up[1]])
             # 2. record
             if k % every == 0:
                 row = block[writer.filled]
@@ -862,7 +870,7 @@ def run_python(
             # 3. step
             if jacobi:
                 for up in step_order:
-                    u, isl, _, _, _, _, _, ft, interp, _ = up
+                    u, isl, _, _, _, _, _, ft, interp, _, _ = up
                     if not ft:
                         u.set_inputs(buf[isl])  # gathered at t_k above
                     if interp is not None:
@@ -871,12 +879,12 @@ def run_python(
                     up[0].do_step(t, h)
                 for up in step_order:  # every output at t_k+1 before resolving
                     y = up[0].get_outputs()
-                    if not isfinite(y).all():
+                    if up[10].dot(y) != 0.0:
                         raise _first_bad(plan, up[5], y, k + 1)
                     buf[up[5]] = y
             else:
                 for up in step_order:
-                    u, isl, _, _, _, osl, _, ft, interp, cont = up
+                    u, isl, _, _, _, osl, _, ft, interp, cont, zo = up
                     if not cont or interp is not None:
                         # sampled units step with their t_k inputs; interpolating
                         # FMUs get them at t_k plus the slope towards t_k+1
@@ -889,7 +897,7 @@ def run_python(
                         u.set_inputs(buf[isl])
                     u.do_step(t, h)
                     y = u.get_outputs()
-                    if not isfinite(y).all():
+                    if zo.dot(y) != 0.0:
                         raise _first_bad(plan, osl, y, k + 1)
                     buf[osl] = y
             k += 1

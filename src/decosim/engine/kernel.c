@@ -263,8 +263,10 @@ int decosim_run(plan_t *p, int64_t k_stop)
         }
         for (int32_t j = 0; j < p->n_held; j++) gather(p, &p->units[p->held[j]], k, t);
         for (int32_t j = 0; j < p->n_refresh; j++) {
-            gather(p, &p->units[p->refresh[j]], k, t);
-            TRY(set_inputs(p, p->refresh[j]));
+            unit_t *u = &p->units[p->refresh[j]];
+            gather(p, u, k, t);
+            /* Gauss-Seidel gathers and sets continuous non-interpolating units before their step */
+            if (p->jacobi || !u->continuous || u->scale) TRY(set_inputs(p, p->refresh[j]));
         }
         /* 2. record */
         if (k % p->rec_every == 0) {
