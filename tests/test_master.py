@@ -228,6 +228,9 @@ def test_run_system_keeps_partial_results_of_a_failing_fmu(tmp_path, floor_fmu) 
     # reports a non-finite state after a few hundred milliseconds at most.
     table = building_system(1, stop=1.0, step=1e-3, controllers=False, cases="nominal")
     table["components"][1]["parameters"]["k"] = 1e12
+    # the coupling check would refuse this step (RK4 unstable at 1 ms): switch it off so
+    # the run reaches the failing FMU
+    table["simulation"]["coupling_check"] = False
     system = parse_system(table)
     out = tmp_path / "run"
     with pytest.raises(SimulationError) as info:
