@@ -308,7 +308,7 @@ def output_ism_law(
       :math:`u^{Dyn} = C_c x_c + D_c y` (``controller`` with ``Ac, Bc, Cc, Dc``).
 
     Sliding surface, Eq. 5-7 / 6-5: :math:`\sigma = G[y_s - y_s(t_0)] - \int
-    (u^{lin} + G C_s A \mathbb G\, y)` with :math:`G = (C_s B)^{-1}` (so
+    (u^{lin} + G C_s A \mathbb G\, y)` with :math:`G = (C_s B)^+` (after Eq. 5-9, so
     :math:`G C_s B = I`) and :math:`\mathbb G = C^+` (after Eq. 5-11). With the
     default ``C_s = C`` (``y_s = y``) this is the printed surface. Switching
     part, Eq. 5-25 / 6-7: :math:`u^{ISM} = -\mu \sigma / (\lVert\sigma\rVert +
@@ -327,7 +327,8 @@ def output_ism_law(
     (``z(t_0) = y(t_0)``).
 
     Inputs ``y`` (names ``outputs``). Outputs ``u``, ``sigma``, ``u_lin``,
-    ``u_ism``, ``mu`` (the switching gain in use). States: controller state
+    ``u_ism``, ``mu`` (the switching gain in use) and, adaptive, ``mu0bar``,
+    ``mu1bar``. States: controller state
     ``xc`` (dynamic only), filter ``z`` (with ``sliding_C``), the integral,
     ``G y_s(t_0)``, adaptive ``mu0bar``, ``mu1bar`` (adaptive only), ``started``;
     integrated by RK4 with ``y`` and the held ``u^{lin}`` over the step.
@@ -371,13 +372,13 @@ def output_ism_law(
     else:
         Csl = C
     CsB = Csl @ B
-    if np.linalg.matrix_rank(CsB) < m or CsB.shape[0] != m:
+    if np.linalg.matrix_rank(CsB) < m:
         raise ConfigError(
-            f"output_ism_law: C_s B = {CsB.tolist()} is not invertible, so the output sliding "
-            "surface of Eq. 5-7 / 6-5 is undefined (readings R5.3, R6.2); pass "
+            f"output_ism_law: C_s B = {CsB.tolist()} does not have full column rank, so the "
+            "output sliding surface of Eq. 5-7 / 6-5 is undefined (readings R5.3, R6.2); pass "
             "sliding_C=[[c, 1]] (sliding output y + c y')"
         )
-    Gm = np.linalg.inv(CsB)
+    Gm = np.linalg.pinv(CsB)  # G = (C_s B)^+ (after Eq. 5-9), G C_s B = I
     ins = tuple(outputs) if outputs is not None else signal_names("y", p)
     if len(ins) != p:
         raise ConfigError(f"output_ism_law: {len(ins)} output names for C with {p} rows")
@@ -438,6 +439,8 @@ def output_ism_law(
         mu_now = b.param("mu", mu)
     u_ism = boundary_layer(mu_now, sigma, betas)
     out = ca.vertcat(u_lin + u_ism, sigma, u_lin, u_ism, mu_now)
+    if adaptive is not None:
+        out = ca.vertcat(out, mub)
 
     # continuous part over the step: y, u_lin held; state s = [xc, z, integral, mu0bar, mu1bar]
     parts = [xc]
@@ -486,6 +489,8 @@ def output_ism_law(
         x0[xs.index("mu0bar")] = adaptive.mu0_init
         x0[xs.index("mu1bar")] = adaptive.mu1_init
     names = (*(nm for base in ("u", "sigma", "u_lin", "u_ism") for nm in signal_names(base, m)), "mu")
+    if adaptive is not None:
+        names = (*names, "mu0bar", "mu1bar")
     eqs = "6-5, 6-7, 6-8" if nc else "5-7, 5-25"
     if adaptive is not None:
         eqs += ", 5-13, 5-14, 5-15, 5-23, 5-24"
@@ -494,7 +499,7 @@ def output_ism_law(
         out,
         xn,
         x0,
-        recorded=(*signal_names("sigma", m), "mu"),
+        recorded=(*signal_names("sigma", m), *names[4 * m :]),
         meta={
             "equations": eqs,
             "readings": ("R5.3", "R6.2") if filt else ("R5.3",),
