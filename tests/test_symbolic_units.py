@@ -591,3 +591,59 @@ def test_pmi_observer_rk4_matches_exact_zoh_and_monolithic_model() -> None:
     assert np.max(np.abs(out["p.y1"] - xs[:, 0])) < 1e-6 * np.abs(xs).max()
     fh = np.array(st["f"])
     assert np.max(np.abs(out["o.fhat"][:-1] - fh)) < 1e-6 * np.abs(fh).max()
+
+
+# --- the pmi_observer kind: a system file with the Benchmark FMU ---------------------
+def test_pmi_observer_kind_estimates_a_step_fault_on_the_benchmark_fmu() -> None:
+    """``type = "pmi_observer"`` beside an ``ismc`` controller on the section 7.4 subsystem 1.
+
+    The observer's model comes from the FMU's own linearisation (W_1, z_1, d_1 set
+    to zero, as the nominal model of Eq. 7-4); the 50 % actuator fault from 2 s is
+    ``f = -0.5 u`` on the plant input, so after the transient ``fhat`` follows
+    ``-K u`` of the command the observer receives.
+    """
+    from decosim.assembly import assemble
+    from decosim.system import parse_system
+
+    quiet = {"W1s": 0.0, "W1c": 0.0, "W2s": 0.0, "W2c": 0.0, "d0": 0.0, "d_amp": 0.0}
+    s71 = {"A11": 0.0, "A12": 1.0, "A21": -2.0, "A22": 3.0, "x1": 0.4, "x2": 0.1, **quiet}
+    table = {
+        "name": "pmi-kind",
+        "simulation": {"step": 0.001, "stop": 5.0, "coupling_check": False},
+        "components": [
+            {"name": "p", "type": "fmu", "fmu": "builtin:Benchmark", "parameters": s71},
+            {
+                "name": "c",
+                "type": "ismc",
+                "plant": "p",
+                "states": ["x1", "x2"],
+                "input": "u",
+                "gains": [[-4.0, -7.0]],
+                "mu": 0.0,
+                "beta": 1.0,
+            },
+            {"name": "o", "type": "pmi_observer", "plant": "p", "eta": 10.0},
+        ],
+        "connections": [
+            {"from": "p.x1", "to": "c.x1"},
+            {"from": "p.x2", "to": "c.x2"},
+            {"from": "c.u", "to": "p.u"},
+            {"from": "c.u", "to": "o.u"},
+            {"from": "p.x1", "to": "o.x1"},
+            {"from": "p.x2", "to": "o.x2"},
+        ],
+        "cases": [{"name": "fault", "faults": [{"target": "p.u", "kind": "step", "K": 0.5, "start": 2.0}]}],
+    }
+    system = parse_system(table)
+    asm = assemble(system)
+    d = asm.designs["o"]
+    np.testing.assert_allclose(d["A"], [[0, 1], [-2, 3]], atol=1e-5)  # the FMU's own linear part
+    np.testing.assert_allclose(np.array(d["L"])[:2], [[20.05, 1.0], [1.0, 65.95]], atol=0.01)  # R7.2
+    with Master(asm.units, system.connections, system.step, system.scheme) as m:
+        res = m.run(system.stop, system.cases[0])
+    t = res.time
+    f_true = np.where(t >= 2.0, -0.5 * res["c.u"], 0.0)
+    before, after = (t > 1.0) & (t < 2.0), t > 2.5
+    assert np.max(np.abs(res["o.fhat"][before])) < 2e-3  # no fault: the transient has decayed
+    err = res["o.fhat"][after] - f_true[after]
+    assert np.sqrt(np.mean(err**2)) < 0.05 * np.sqrt(np.mean(f_true[after] ** 2))

@@ -26,6 +26,7 @@ _MODULES = (
     "decosim.kinds.fmu",
     "decosim.kinds.record",
     "decosim.kinds.ismc",
+    "decosim.kinds.pmi_observer",
 )
 
 #: ``type`` tag -> :class:`Kind`.

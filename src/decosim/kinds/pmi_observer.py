@@ -1,0 +1,156 @@
+"""``type = "pmi_observer"``: the PMI actuator-fault observer of chapter 7 beside any controller.
+
+Build step, per component:
+
+1. **Nominal model** ``(A_i, B_i)`` of the observed plant by linearising the plant
+   FMU itself (:func:`~decosim.linearize.linearize_fmu`) over the measured
+   ``states`` (``C_i = I`` on them) and the faulty ``input`` (``B_i``), with the
+   optional ``linearize_parameters`` (e.g. the matched uncertainty ``W_i`` set to
+   zero, which section 7.4 leaves out of the nominal model).
+2. **Augmented model** of Eq. 7-4 with ``r`` fault integrators (the integrator
+   chain of reading R7.1) and the gain ``L_i`` from Eqs. 7-6/7-7 read as R7.2
+   (:func:`decosim.design.fault_observer.alg_7`, decay rate ``eta``), unless the
+   gain is given (``gains``, ``(n + r m) x n``).
+3. **Unit**: a :class:`~decosim.symbolic.SymbolicUnit` running
+   :func:`~decosim.controllers.laws.pmi_observer_law` (Eq. 7-5). Its inputs are
+   the plant input names (connect the controller's command, before any fault)
+   and the state names (connect the plant's outputs); outputs ``xhat1 …`` and
+   ``fhat`` (``fhat1 …``). It sees only its own subsystem's signals.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from decosim.errors import ConfigError, FmuError
+from decosim.kinds._base import (
+    BuildContext,
+    ComponentName,
+    ComponentSpec,
+    Finite,
+    Kind,
+    ParamTable,
+    Positive,
+    VarNames,
+    did_you_mean,
+)
+
+__all__ = ["KIND", "PmiObserverSpec", "build"]
+
+
+class PmiObserverSpec(ComponentSpec):
+    """A PMI fault-observer component (section 7.3).
+
+    Attributes
+    ----------
+    plant : str
+        The ``fmu`` component observed.
+    states : tuple of str
+        Plant outputs measured (``y = x`` on these states, ``C_i = I`` as in section 7.4).
+    input : tuple of str
+        Plant input(s) whose actuator fault is estimated (columns of ``B_i``).
+    eta : float
+        Decay-rate tuning of Eq. 7-6 (section 7.4: 10 and 4.5).
+    r : int
+        Number of fault integrators (section 7.4: 2).
+    gains : list of list of float or None
+        ``L_i`` given by hand instead of Eq. 7-6/7-7.
+    linearize_parameters : dict
+        Parameter overrides used only to linearise the plant.
+    n_sub : int
+        RK4 sub-steps of the observer per communication step.
+    """
+
+    type: Literal["pmi_observer"]
+    plant: ComponentName
+    states: VarNames = ("x1", "x2")  # type: ignore[assignment]
+    input: VarNames = ("u",)  # type: ignore[assignment]
+    eta: Positive = 10.0
+    r: Annotated[int, Field(ge=1, le=8)] = 2
+    gains: list[Annotated[list[Finite], Field(min_length=1)]] | None = Field(default=None, min_length=1)
+    linearize_parameters: ParamTable = Field(default_factory=dict)
+    n_sub: Annotated[int, Field(ge=1, le=100)] = 1
+
+    def cross_check(self, components: Mapping[str, ComponentSpec]) -> Iterable[tuple[str, str]]:
+        from decosim.kinds.fmu import FmuSpec
+
+        plant = components.get(self.plant)
+        if plant is None:
+            yield "plant", f"no component named {self.plant!r}{did_you_mean(self.plant, components)}"
+        elif not isinstance(plant, FmuSpec):
+            yield "plant", f"expected an fmu component, got {self.plant!r} of type {plant.type!r}"
+
+
+def _model(spec: PmiObserverSpec, units: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    from decosim.fmu_unit import FmuUnit
+    from decosim.kinds.fmu import check_parameters
+    from decosim.linearize import linearize_fmu
+
+    w = spec.where
+    plant = units.get(spec.plant)
+    if not isinstance(plant, FmuUnit):
+        raise ConfigError(f"{w}.plant: expected an fmu component, got {spec.plant!r}")
+    for fld, names, ports, what in (
+        ("states", spec.states, plant.outputs, "outputs"),
+        ("input", spec.input, plant.inputs, "inputs"),
+    ):
+        for n in names:
+            if n not in ports:
+                raise ConfigError(
+                    f"{w}.{fld}: expected {what} of {plant.name} ({', '.join(ports)}), got {n!r}"
+                    + did_you_mean(n, ports)
+                )
+    check_parameters(plant.model_description, spec.linearize_parameters, f"{w}.linearize_parameters")
+    params = {**plant.parameters, **spec.linearize_parameters}
+    try:
+        lm = linearize_fmu(plant.path, states=spec.states, inputs=spec.input, parameters=params, where=w)
+    except (ConfigError, FmuError) as exc:
+        kind = ConfigError if isinstance(exc, ConfigError) else FmuError
+        raise kind(f"{w}.plant: linearising {plant.name}: {exc}") from exc
+    return np.asarray(lm.A, float), np.asarray(lm.columns(spec.input), float)
+
+
+def build(specs: Sequence[PmiObserverSpec], ctx: BuildContext) -> None:
+    """Design (Eqs. 7-4, 7-6, 7-7) and create one observer unit per component."""
+    from decosim.controllers.laws import pmi_observer_law
+    from decosim.design.fault_observer import alg_7, augment_pmi
+    from decosim.design.model import SubsystemModel
+    from decosim.symbolic import SymbolicUnit
+
+    for spec in specs:
+        A, B = _model(spec, ctx.units)
+        n, m = B.shape
+        sub = SubsystemModel(spec.plant, A, B, np.eye(n))
+        record: dict[str, Any] = {"plant": spec.plant, "A": A.tolist(), "B": B.tolist(), "r": spec.r}
+        if spec.gains is None:
+            (res,) = alg_7([sub], eta=spec.eta, r=spec.r)
+            aug = res.info
+            L = np.asarray(res.gains["L"])
+            record.update(eta=spec.eta, algorithm="7", readings=["R7.1", "R7.2"])
+        else:
+            aug = augment_pmi(sub, spec.r)
+            L = np.asarray(spec.gains, float)
+            if L.shape != (n + spec.r * m, n):
+                raise ConfigError(
+                    f"{spec.where}.gains: expected L of shape {(n + spec.r * m, n)} "
+                    f"((n + r m) x p), got {L.shape}"
+                )
+        eig = np.linalg.eigvals(aug["A"] - L @ aug["C"])
+        if np.max(eig.real) >= 0:
+            raise ConfigError(
+                f"{spec.where}.gains: A_aug - L C_aug is not Hurwitz (max Re {np.max(eig.real):.3g})"
+            )
+        record.update(L=L.tolist(), eig_observer=[[float(e.real), float(e.imag)] for e in eig])
+        law = pmi_observer_law(
+            aug["A"], aug["B"], aug["C"], L, n=n, m=m, commands=spec.input, outputs=spec.states,
+            n_sub=spec.n_sub,
+        )  # fmt: skip
+        ctx.units[spec.name] = SymbolicUnit(spec.name, law)
+        ctx.designs[spec.name] = record
+
+
+KIND = Kind("pmi_observer", PmiObserverSpec, build, phase=1)
