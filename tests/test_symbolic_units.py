@@ -647,3 +647,60 @@ def test_pmi_observer_kind_estimates_a_step_fault_on_the_benchmark_fmu() -> None
     assert np.max(np.abs(res["o.fhat"][before])) < 2e-3  # no fault: the transient has decayed
     err = res["o.fhat"][after] - f_true[after]
     assert np.sqrt(np.mean(err**2)) < 0.05 * np.sqrt(np.mean(f_true[after] ** 2))
+
+
+# --- every law of chapters 3-7 runs as generated C, bit for bit -----------------------
+def _all_laws():
+    from decosim.design.dynamic_output import PRINTED_CONTROLLERS, pendulum_subsystems
+    from decosim.design.fault_observer import alg_7, chou_cheng_subsystems
+    from decosim.design.output_feedback import generator_subsystems
+
+    s1 = generator_subsystems()[0]
+    pend = pendulum_subsystems(0.5)[0]
+    (r7,) = alg_7(chou_cheng_subsystems()[:1], eta=10.0, r=2)
+    ad = AdaptiveGains(0.1, 0.1, 30.0, 10.0, sigma_dead=0.02, thr0=20.0, thr1=20.0)
+    return {
+        "oismc": oismc_observer_law(A41, B41, np.eye(2), K41, L41, mu=6.0, beta=0.02),
+        "sof_oismc": output_ism_law(s1.A, s1.B, s1.C, K=[[0.0, -7.87]], mu=0.5, beta=0.05),
+        "aoismc": output_ism_law(s1.A, s1.B, s1.C, K=[[0.0, -7.87]], beta=0.05, adaptive=ad),
+        "dof_oismc": output_ism_law(
+            pend.A,
+            pend.B,
+            pend.C,
+            controller=PRINTED_CONTROLLERS["1"],
+            mu=2.0,
+            beta=0.05,
+            sliding_C=[[2.0, 1.0]],
+            tau=0.02,
+        ),
+        "pmi_observer": pmi_observer_law(r7.info["A"], r7.info["B"], r7.info["C"], r7.gains["L"], n=2, m=1),
+    }
+
+
+@pytest.mark.slow
+def test_generated_c_of_every_chapter_4_7_law_is_bit_identical(tmp_path) -> None:
+    """The proof that the native engine can run each unit: gcc-compiled CasADi C == Python."""
+    for name, law in _all_laws().items():
+        c = compile_law(law, tmp_path, name)
+        rng = np.random.default_rng(3)
+        xc = law.x0.copy()
+        for k in range(200):
+            u = rng.normal(size=len(law.inputs)) * 0.5
+            t = k * 1e-3
+            y_py, x_py = law.evaluate_output(t, xc, u), law.evaluate_update(t, 1e-3, xc, u)
+            assert np.array_equal(y_py, c.output(t, xc, u)), name
+            assert np.array_equal(x_py, c.update(t, 1e-3, xc, u)), name
+            xc = x_py
+        assert xc[-1] == 1.0 or name == "pmi_observer"  # the surfaces latched their start
+
+
+def test_static_oismc_holds_the_sliding_mode_on_the_generator_subsystem(generator1) -> None:
+    """Eq. 5-25 (fixed mu) on the generator's subsystem 1 with a matched disturbance."""
+    s1, K = generator1
+    law = output_ism_law(s1.A, s1.B, s1.C, K=K, mu=2.0, beta=0.05)
+    plant = LinearPlant("p", s1.A, s1.B, s1.C, [0.1, 0.05, 0.2, -0.1], forcing=(Sine(s1.B, 0.0, 0.2, 2.0),))
+    conns = [ConnectionSpec("p.y1", "c.y1"), ConnectionSpec("p.y2", "c.y2"), ConnectionSpec("c.u", "p.u")]
+    res = run_master(plant, SymbolicUnit("c", law), conns, 1e-3, 4.0)
+    sig = np.abs(res["c.sigma"])
+    assert sig[0] == 0.0 and np.max(sig[res.time > 0.5]) < 0.05 * 0.2 / (2.0 - 0.2) * 20
+    assert np.all(res["c.mu"] == 2.0)

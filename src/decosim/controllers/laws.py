@@ -479,7 +479,7 @@ def output_ism_law(
 
     s1 = rk4(f, s0, b.t, b.h, n_sub)
     j = nc + (p if filt else 0)
-    xn_parts = [s1[:j], s1[j : j + m], _latched(started, gys, gys0)]
+    xn_parts = ([s1[:j]] if j else []) + [s1[j : j + m], _latched(started, gys, gys0)]
     if adaptive is not None:
         xn_parts.append(s1[j + m : j + m + 2])
     xn_parts.append(ca.SX(1.0))
