@@ -115,7 +115,7 @@ def test_scalar_largest_safe_step_is_where_the_hand_map_reaches_one(scheme) -> N
     for _ in range(100):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if rho(mid) < 1 else (lo, mid)
-    res = coupling_of_case(_scalar_master(scheme, 0.01), margin=0.0)
+    res = coupling_of_case(_scalar_master(scheme, 0.01), margin=0.0, safe_step=True)
     assert res.monolithic_stable and res.ok
     assert res.rho_monolithic == pytest.approx(math.exp(0.01 * -1.5), rel=1e-12)  # Re eig = trace / 2
     assert res.largest_safe_step == pytest.approx(lo, rel=2e-6)
@@ -202,7 +202,7 @@ def test_refuses_step_005_and_accepts_1ms(floor_fmu) -> None:
             u.terminate()
     system, asm = _building(1e-3)
     try:
-        rep = check_coupling(system, asm)
+        rep = check_coupling(system, asm, safe_step=True)
         assert rep.ok and rep.step == 1e-3
         assert rep.rho_cosim < 1 and rep.rho_monolithic < 1
         assert rep.rho_cosim == pytest.approx(rep.rho_monolithic, abs=1e-6)  # faithful at 1 ms
@@ -236,7 +236,7 @@ def test_largest_safe_step_is_confirmed_by_running(floor_fmu) -> None:
     try:
         master = Master(asm.units, system.connections, system.step, system.scheme, None, system.inputs)
         case = next(c for c in system.cases if c.name == "no damper")
-        h_star = coupling_of_case(master, case).largest_safe_step
+        h_star = coupling_of_case(master, case, safe_step=True).largest_safe_step
     finally:
         for u in asm.units:
             u.terminate()

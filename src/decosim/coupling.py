@@ -193,6 +193,21 @@ class CouplingReport:
     inputs: str = ""
     discretisation: str = "rk4"
     cases: tuple[CaseCoupling, ...] = field(default=())
+    skipped: bool = False
+
+
+#: Largest step map (states) whose spectral radius :func:`check_coupling` computes
+#: densely; about 2 s per eigenvalue problem at this size on a 2-core machine.
+MAX_STATES = 600
+
+
+def _map_size(master: Master, case: CaseSpec) -> int:
+    """States of the step map of ``case`` (FMU states, doubled when inputs are extrapolated)."""
+    from decosim.fmu_unit import FmuUnit
+
+    plan = master.plan(master.step, case)
+    nx = sum(len(up.unit.model_description.derivatives) for up in plan.units if isinstance(up.unit, FmuUnit))
+    return 2 * nx if _uses_previous(plan) else nx
 
 
 # --------------------------------------------------------------------------- linear forms
@@ -510,6 +525,7 @@ def coupling_of_case(
     margin: float = 1e-6,
     discretisation: str = "rk4",
     cache: dict | None = None,
+    safe_step: bool | None = None,
 ) -> CaseCoupling:
     """The coupling check of one case of ``master`` (its scheme, inputs and step).
 
@@ -527,6 +543,11 @@ def coupling_of_case(
         How FMUs step (module docstring).
     cache : dict, optional
         Linearisations by FMU and parameters, shared between cases.
+    safe_step : bool, optional
+        Search the largest safe step (about 40 more eigenvalue problems): always
+        (True), never (False), or only when the step is refused (None, the
+        default: a run that passes needs one spectral radius, not the search).
+        ``largest_safe_step`` is NaN when it was not searched.
     """
     plan = master.plan(master.step, case)
     lin, unmodelled = linear_units(plan, discretisation, cache)
@@ -544,8 +565,9 @@ def coupling_of_case(
     rho_co = rho(h)
     limit = 1.0 - margin
     if stable:
-        safe = _largest_safe(rho, h, limit)
         ok = rho_co < limit
+        search = (not ok) if safe_step is None else safe_step
+        safe = _largest_safe(rho, h, limit) if search else math.nan
     else:
         safe, ok = math.nan, True
     return CaseCoupling(plan.case.name, rho_co, rho_mono, h, safe, ok, stable, unmodelled)
@@ -559,6 +581,8 @@ def check_coupling(
     margin: float = 1e-6,
     discretisation: str = "rk4",
     raise_on_failure: bool = True,
+    safe_step: bool | None = None,
+    max_states: int = MAX_STATES,
 ) -> CouplingReport:
     """Check that the system's communication step keeps every case's coupling stable.
 
@@ -574,6 +598,12 @@ def check_coupling(
         See :func:`coupling_of_case`.
     raise_on_failure : bool
         Raise :class:`CouplingError` when a case fails (default), else return the report.
+    safe_step : bool, optional
+        See :func:`coupling_of_case` (default: search only for a refused step).
+    max_states : int
+        Above this many states of the step map the dense eigenvalue problem
+        (O(n^3) per case) is not solved: the report says the check was skipped
+        (``ok`` True, ``skipped`` set) and the run log prints it.
 
     Returns
     -------
@@ -587,6 +617,28 @@ def check_coupling(
     """
     master = Master(asm.units, system.connections, system.step, system.scheme, None, system.inputs, "python")
     selected = [c for c in system.cases if cases is None or c.name in cases]
+    if not selected:
+        raise ConfigError("coupling: no case selected")
+    size = _map_size(master, selected[0])
+    if size > max_states:
+        msg = (
+            f"coupling check skipped: the step map has {size} states, above the {max_states} "
+            "of the dense eigenvalue check (set [simulation] coupling_check = false to silence this)"
+        )
+        return CouplingReport(
+            rho_cosim=math.nan,
+            rho_monolithic=math.nan,
+            step=system.step,
+            largest_safe_step=math.nan,
+            ok=True,
+            message=msg,
+            case=selected[0].name,
+            scheme=system.scheme,
+            inputs=system.inputs,
+            discretisation=discretisation,
+            cases=(),
+            skipped=True,
+        )
     cache: dict = {}
     seen: dict[tuple, CaseCoupling] = {}
     results = []
@@ -597,7 +649,9 @@ def check_coupling(
             r = seen[key]
             results.append(dataclasses.replace(r, case=c.name))
             continue
-        r = coupling_of_case(master, c, margin=margin, discretisation=discretisation, cache=cache)
+        r = coupling_of_case(
+            master, c, margin=margin, discretisation=discretisation, cache=cache, safe_step=safe_step
+        )
         seen[key] = r
         results.append(r)
     if not results:
@@ -605,8 +659,10 @@ def check_coupling(
     failing = [r for r in results if not r.ok]
     if failing:
         worst = failing[0]
-    else:
+    elif any(math.isfinite(r.largest_safe_step) for r in results):
         worst = min(results, key=lambda r: r.largest_safe_step if r.monolithic_stable else math.inf)
+    else:  # no search: the case closest to the limit
+        worst = max(results, key=lambda r: r.rho_cosim if r.monolithic_stable else -math.inf)
     where = f"{system.source}: " if getattr(system, "source", None) else ""
     mode = f"{system.scheme}, inputs {system.inputs!r}"
     if failing:
@@ -622,7 +678,13 @@ def check_coupling(
         msg = (
             f"coupling stable at step {system.step:g} s ({mode}): spectral radius {worst.rho_cosim:.9g} "
             f"(monolithic {worst.rho_monolithic:.9g}) in case {worst.case!r}; largest safe step "
-            + (f"{safe:.4g} s" if math.isfinite(safe) else "not bounded")
+            + (
+                f"{safe:.4g} s"
+                if math.isfinite(safe)
+                else "not bounded"
+                if safe == math.inf
+                else "not searched"
+            )
         )
     report = CouplingReport(
         rho_cosim=worst.rho_cosim,

@@ -358,6 +358,10 @@ def _prepare(system: Any, selected: Sequence[Any], folder: RunFolderWriter, stop
                     kw["cases"] = [c.name for c in selected]
                 with keep_cwd():
                     report = check_coupling(system, asm, **kw)  # contract 4: raises CouplingError
+                if getattr(report, "skipped", False):  # said, never silent: too large to check densely
+                    import sys
+
+                    print(f"decosim: {report.message}", file=sys.stderr)
             folder.write_json("gains.json", asm.designs)
             folder.save(phase="cases", coupling=report)
         except BaseException:
