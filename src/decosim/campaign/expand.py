@@ -1,0 +1,584 @@
+"""Expand a campaign into runs: one system table (one case) per grid point.
+
+Each run is the base system's table with the campaign's choices written into
+it (a fault in its case, a record and scale in its record component,
+mismatched plant parameters in its case, a controller variant in its
+controller components), then checked by decosim's own system parser
+(:func:`decosim.system.parse_system`). The whole campaign is expanded and every
+run checked before any run starts.
+
+The run id is a hash of the run's full system table, so the same run always
+maps to the same id (a re-run resumes) and two different runs never share one
+(whatever campaign they come from).
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import json
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from decosim.campaign.spec import CampaignSpec, load_campaign
+from decosim.errors import ConfigError, DecosimError
+
+__all__ = [
+    "MAX_RUNS",
+    "RECORD_ALIASES",
+    "Expansion",
+    "RunPlan",
+    "digest",
+    "expand",
+    "grid_point",
+]
+
+#: Largest campaign (full grid or sample) accepted.
+MAX_RUNS = 100_000
+
+#: Short names of the records structdyn ships (horizontal components); ``"all"`` is every one.
+RECORD_ALIASES: dict[str, str] = {
+    "elcentro": "builtin:elcentro-peer-180",
+    "el-centro": "builtin:elcentro-peer-180",
+    "northridge": "builtin:northridge-sylmar-090",
+    "loma-prieta": "builtin:lomaprieta-corralitos-000",
+    "lomaprieta": "builtin:lomaprieta-corralitos-000",
+    "san-fernando": "builtin:sanfernando-pacoima-164",
+    "sanfernando": "builtin:sanfernando-pacoima-164",
+}
+
+
+def digest(data: Any) -> str:
+    """SHA-256 of the canonical JSON of ``data`` (sorted keys)."""
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str, allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """One run of a campaign.
+
+    Attributes
+    ----------
+    run_id : str
+        ``r`` + 16 hex digits of :func:`digest` of the run's system table.
+    index : int
+        Grid point (mixed-radix index over the axes, last axis fastest).
+    params : dict
+        The axis values of this run (index columns), JSON scalars.
+    table : dict
+        The run's system table (one case), as :func:`decosim.system.parse_system` takes it.
+    source : Path or None
+        The base system file (relative paths in the table resolve against its folder).
+    assembly_key : str
+        Digest of everything but the case: runs that share it share an assembled system.
+    """
+
+    run_id: str
+    index: int
+    params: Mapping[str, Any]
+    table: Mapping[str, Any]
+    source: Path | None
+    assembly_key: str
+
+
+@dataclass(frozen=True)
+class Expansion:
+    """A campaign expanded into checked runs."""
+
+    campaign: CampaignSpec
+    runs: tuple[RunPlan, ...]
+    grid_size: int
+    axes: tuple[str, ...]
+    param_columns: tuple[str, ...]
+    base_name: str
+    base_digest: str = ""
+    notes: tuple[str, ...] = field(default=())
+
+
+# -- the base system ----------------------------------------------------------------
+def _base_table(c: CampaignSpec) -> tuple[dict[str, Any], Path | None]:
+    from decosim.examples import EXAMPLES
+
+    name = c.base.system
+    if name in EXAMPLES:
+        return copy.deepcopy(EXAMPLES[name][1]()), None
+    path = Path(name)
+    if not path.is_absolute():
+        path = c.base_dir / path
+    if path.suffix.lower() != ".toml" and not path.exists():
+        hint = difflib.get_close_matches(name, list(EXAMPLES), n=1)
+        raise ConfigError(
+            f"{_f(c)}: base.system: expected a built-in example ({', '.join(EXAMPLES)}) or a system "
+            f"file, got {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+        )
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{_f(c)}: base.system: cannot read {path} ({exc.strerror})") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{_f(c)}: base.system: {path} is not valid TOML ({exc})") from exc
+    return data, path.resolve()
+
+
+def _f(c: CampaignSpec) -> str:
+    return str(c.source) if c.source is not None else "<campaign>"
+
+
+def _base_case(c: CampaignSpec, table: Mapping[str, Any]) -> dict[str, Any]:
+    cases = list(table.get("cases") or [])
+    names = [str(k.get("name")) for k in cases if isinstance(k, dict)]
+    if c.base.case is not None:
+        for k in cases:
+            if isinstance(k, dict) and k.get("name") == c.base.case:
+                return copy.deepcopy(k)
+        hint = difflib.get_close_matches(c.base.case, names, n=1)
+        raise ConfigError(
+            f"{_f(c)}: base.case: expected one of the base system's cases ({', '.join(names)}), "
+            f"got {c.base.case!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+        )
+    if not cases:
+        return {"name": "nominal"}
+    if len(cases) == 1:
+        return copy.deepcopy(cases[0])
+    raise ConfigError(
+        f"{_f(c)}: base.case: the base system has {len(cases)} cases; choose the one the runs start "
+        f"from (expected one of: {', '.join(names)})"
+    )
+
+
+# -- axes ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Axis:
+    name: str
+    values: tuple[dict[str, Any], ...]  # each: {"params": {...}, "apply": (kind, payload)}
+
+
+def _fault_axis(c: CampaignSpec) -> _Axis | None:
+    fa = c.faults
+    if fa is None:
+        return None
+    vals: list[dict[str, Any]] = []
+    for kind in fa.kind:
+        if kind == "none":
+            vals.append(
+                {
+                    "params": {
+                        "fault_kind": "none",
+                        "K": float("nan"),
+                        "location": "",
+                        "start": float("nan"),
+                    },
+                    "fault": None,
+                }
+            )
+            continue
+        for loc in fa.location:
+            locs = [loc] if isinstance(loc, str) else list(loc)
+            for start in fa.start:
+                for K in fa.K if kind == "step" else [float("nan")]:
+                    vals.append(
+                        {
+                            "params": {
+                                "fault_kind": kind,
+                                "K": K,
+                                "location": "+".join(locs),
+                                "start": start,
+                            },
+                            "fault": (kind, locs, start, K),
+                        }
+                    )
+    return _Axis("fault", tuple(vals))
+
+
+def _record_spec(c: CampaignSpec, value: str, i: int) -> list[tuple[str, str]]:
+    """``(label, record spec)`` pairs for one entry of ``records.record``."""
+    from decosim.records import BUILTIN_RECORDS
+
+    if value == "all":
+        return [(n, f"builtin:{n}") for n in BUILTIN_RECORDS if n != "elcentro-chopra"]
+    if value in RECORD_ALIASES:
+        return [(value, RECORD_ALIASES[value])]
+    if value.startswith("builtin:") or value in BUILTIN_RECORDS:
+        name = value.removeprefix("builtin:")
+        if name not in BUILTIN_RECORDS:
+            known = [*RECORD_ALIASES, *BUILTIN_RECORDS]
+            hint = difflib.get_close_matches(name, known, n=1)
+            raise ConfigError(
+                f"{_f(c)}: records.record[{i}]: expected a built-in record ({', '.join(BUILTIN_RECORDS)}), "
+                f"an alias ({', '.join(RECORD_ALIASES)}), 'all' or a file, got {value!r}"
+                + (f" (did you mean {hint[0]!r}?)" if hint else "")
+            )
+        return [(name, f"builtin:{name}")]
+    path = Path(value)
+    if not path.is_absolute():
+        path = c.base_dir / path
+    if not path.exists():
+        hint = difflib.get_close_matches(value, [*RECORD_ALIASES, *BUILTIN_RECORDS], n=1)
+        raise ConfigError(
+            f"{_f(c)}: records.record[{i}]: expected a built-in record name, 'all' or an existing "
+            f".AT2/.csv file, got {value!r} (no file {path})"
+            + (f"; did you mean {hint[0]!r}?" if hint else "")
+        )
+    return [(path.stem, str(path.resolve()))]
+
+
+def _record_axis(c: CampaignSpec, table: Mapping[str, Any]) -> _Axis | None:
+    ra = c.records
+    if ra is None:
+        return None
+    comps = [k for k in table.get("components", []) if isinstance(k, dict) and k.get("type") == "record"]
+    names = [str(k.get("name")) for k in comps]
+    if ra.component is not None:
+        if ra.component not in names:
+            raise ConfigError(
+                f"{_f(c)}: records.component: expected a record component of the base system "
+                f"({', '.join(names) or 'it has none'}), got {ra.component!r}"
+            )
+        comp = ra.component
+    elif len(names) == 1:
+        comp = names[0]
+    else:
+        raise ConfigError(
+            f"{_f(c)}: records.component: the base system has {len(names)} record components "
+            f"({', '.join(names) or 'none'}); name the one to vary"
+        )
+    base = next(k for k in comps if k.get("name") == comp)
+    specs: list[tuple[str, str]] = []
+    for i, value in enumerate(ra.record):
+        for pair in _record_spec(c, value, i):
+            if pair[1] not in [s for _, s in specs]:
+                specs.append(pair)
+    if not specs:
+        rec = str(base.get("record", ""))
+        specs = [(rec.removeprefix("builtin:") if rec.startswith("builtin:") else Path(rec).stem, rec)]
+    vals = [
+        {"params": {"record": label, "scale": float(scale)}, "record": (comp, spec, float(scale))}
+        for label, spec in specs
+        for scale in ra.scale
+    ]
+    return _Axis("record", tuple(vals))
+
+
+def _mismatch_axes(c: CampaignSpec) -> list[_Axis]:
+    return [
+        _Axis(
+            f"mismatch_{m.name}",
+            tuple({"params": {f"mismatch_{m.name}": float(p)}, "mismatch": (i, float(p))} for p in m.percent),
+        )
+        for i, m in enumerate(c.mismatch)
+    ]
+
+
+def _variant_axis(c: CampaignSpec) -> _Axis | None:
+    if not c.variants:
+        return None
+    return _Axis(
+        "variant", tuple({"params": {"variant": v.name}, "variant": i} for i, v in enumerate(c.variants))
+    )
+
+
+# -- FMU facts (for mismatch base values and parameter checks) ----------------------
+class _FmuFacts:
+    """Model descriptions of the base system's FMU components (read once)."""
+
+    def __init__(self, c: CampaignSpec, table: Mapping[str, Any], source: Path | None) -> None:
+        from decosim.assembly import resolve_fmu
+        from decosim.fmus import read_fmu
+
+        base_dir = source.parent if source is not None else Path.cwd()
+        self.vars: dict[str, dict[str, Any]] = {}
+        by_path: dict[Path, Any] = {}
+        for i, k in enumerate(table.get("components", [])):
+            if not isinstance(k, dict) or k.get("type") != "fmu":
+                continue
+            where = f"{source or '<system>'}: components[{i}] ({k.get('name')})"
+            path = resolve_fmu(str(k.get("fmu")), base_dir, where)
+            if path not in by_path:
+                by_path[path] = read_fmu(path, where)
+            self.vars[str(k["name"])] = {v.name: v for v in by_path[path].modelVariables}
+
+    def start(self, comp: str, name: str) -> float | None:
+        v = self.vars.get(comp, {}).get(name)
+        if v is None or v.start is None:
+            return None
+        try:
+            return float(v.start)
+        except (TypeError, ValueError):
+            return None
+
+
+# -- building one run ---------------------------------------------------------------
+def _fault_targets(c: CampaignSpec, table: Mapping[str, Any], loc: str) -> list[str]:
+    conns = [k for k in table.get("connections", []) if isinstance(k, dict)]
+    dsts = [str(k.get("to")) for k in conns]
+    comps = {str(k.get("name")): k.get("type") for k in table.get("components", []) if isinstance(k, dict)}
+    if "." in loc:
+        if loc not in dsts:
+            hint = difflib.get_close_matches(loc, dsts, n=1)
+            raise ConfigError(
+                f"{_f(c)}: faults.location: expected a connected input 'instance.input' of the base "
+                f"system, got {loc!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+            )
+        return [loc]
+    if loc not in comps:
+        hint = difflib.get_close_matches(loc, list(comps), n=1)
+        raise ConfigError(
+            f"{_f(c)}: faults.location: expected a component of the base system ({', '.join(comps)}), "
+            f"got {loc!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+        )
+    targets = [
+        str(k["to"])
+        for k in conns
+        if str(k.get("to", "")).split(".")[0] == loc
+        and comps.get(str(k.get("from", "")).split(".")[0]) == "ismc"
+    ]
+    if not targets:
+        raise ConfigError(
+            f"{_f(c)}: faults.location: no controller drives an input of {loc!r}; name the input "
+            f"('{loc}.<input>')"
+        )
+    return targets
+
+
+def _apply(
+    c: CampaignSpec,
+    base: Mapping[str, Any],
+    base_case: Mapping[str, Any],
+    choice: Sequence[dict[str, Any]],
+    facts: _FmuFacts,
+) -> dict[str, Any]:
+    table = copy.deepcopy(dict(base))
+    sim = dict(table.get("simulation") or {})
+    if c.base.stop is not None:
+        sim["stop"] = c.base.stop
+    if c.base.step is not None:
+        sim["step"] = c.base.step
+    table["simulation"] = sim
+    case = copy.deepcopy(dict(base_case))
+    params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in (case.get("parameters") or {}).items()}
+    disable = list(case.get("disable") or [])
+    faults = list(case.get("faults") or [])
+    comps = {str(k.get("name")): k for k in table.get("components", []) if isinstance(k, dict)}
+    stop = sim.get("stop")
+    for val in choice:
+        if "record" in val:
+            comp, spec, scale = val["record"]
+            comps[comp]["record"] = spec
+            comps[comp]["scale"] = scale
+        elif "variant" in val:
+            v = c.variants[val["variant"]]
+            ctrls = v.controllers
+            if ctrls is None:
+                ctrls = [n for n, k in comps.items() if k.get("type") == "ismc"]
+            for n in ctrls:
+                if n not in comps or comps[n].get("type") != "ismc":
+                    known = [m for m, k in comps.items() if k.get("type") == "ismc"]
+                    raise ConfigError(
+                        f"{_f(c)}: variants ({v.name}).controllers: expected controller components "
+                        f"({', '.join(known)}), got {n!r}"
+                    )
+                if v.set:
+                    if "design" in v.set:
+                        for key in ("gains", "gains_from"):
+                            comps[n].pop(key, None)
+                    comps[n].update(copy.deepcopy(v.set))
+            for comp, tab in v.parameters.items():
+                params.setdefault(comp, {}).update(tab)
+            disable += [d for d in v.disable if d not in disable]
+        elif "mismatch" in val:
+            i, pct = val["mismatch"]
+            m = c.mismatch[i]
+            targets = m.components
+            if targets is None:
+                targets = [n for n in facts.vars if any(p in facts.vars[n] for p in m.parameters)]
+                if not targets:
+                    raise ConfigError(
+                        f"{_f(c)}: mismatch[{i}] ({m.name}).parameters: no FMU component of the base "
+                        f"system has {m.parameters}"
+                    )
+            for comp in targets:
+                if comp not in facts.vars:
+                    raise ConfigError(
+                        f"{_f(c)}: mismatch[{i}] ({m.name}).components: expected FMU components "
+                        f"({', '.join(facts.vars)}), got {comp!r}"
+                    )
+                for p in m.parameters:
+                    var = facts.vars[comp].get(p)
+                    if var is None or var.type != "Real" or var.causality != "parameter":
+                        reals = [
+                            n
+                            for n, x in facts.vars[comp].items()
+                            if x.type == "Real" and x.causality == "parameter"
+                        ]
+                        hint = difflib.get_close_matches(p, reals, n=1)
+                        raise ConfigError(
+                            f"{_f(c)}: mismatch[{i}] ({m.name}).parameters: expected Real parameters of "
+                            f"{comp} ({', '.join(reals)}), got {p!r}"
+                            + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                        )
+                    if pct == 0.0:
+                        continue
+                    nominal = params.get(comp, {}).get(p, (comps[comp].get("parameters") or {}).get(p))
+                    if nominal is None:
+                        nominal = facts.start(comp, p)
+                    if nominal is None:
+                        raise ConfigError(
+                            f"{_f(c)}: mismatch[{i}] ({m.name}): {comp}.{p} has no value in the base "
+                            "system nor a start value in its FMU"
+                        )
+                    params.setdefault(comp, {})[p] = float(nominal) * (1.0 + pct / 100.0)
+        elif "fault" in val and val["fault"] is not None:
+            kind, locs, start, K = val["fault"]
+            if isinstance(stop, (int, float)) and start >= stop:
+                raise ConfigError(
+                    f"{_f(c)}: faults.start: expected a time before the end of the run "
+                    f"({stop} s), got {start}"
+                )
+            for loc in locs:
+                for target in _fault_targets(c, table, loc):
+                    fault: dict[str, Any] = {"target": target, "kind": kind, "start": float(start)}
+                    if c.faults is not None and c.faults.duration is not None:
+                        fault["stop"] = float(start) + c.faults.duration
+                    if kind == "step":
+                        fault["K"] = float(K)
+                    elif kind == "noise":
+                        assert c.faults is not None
+                        fault.update(low=c.faults.low, high=c.faults.high, seed=c.faults.seed)
+                    faults.append(fault)
+    if params:
+        case["parameters"] = params
+    if disable:
+        case["disable"] = disable
+    if faults:
+        case["faults"] = faults
+    table["cases"] = [case]
+    return table
+
+
+def grid_point(index: int, sizes: Sequence[int]) -> list[int]:
+    """Mixed-radix digits of ``index`` (last axis fastest, as :func:`itertools.product`)."""
+    digits = []
+    for n in reversed(sizes):
+        index, r = divmod(index, n)
+        digits.append(r)
+    return digits[::-1]
+
+
+def expand(campaign: CampaignSpec | str | Path) -> Expansion:
+    """Expand ``campaign`` into runs and check every run's system.
+
+    Parameters
+    ----------
+    campaign : CampaignSpec or path
+        The campaign (a path is read with :func:`~decosim.campaign.spec.load_campaign`).
+
+    Returns
+    -------
+    Expansion
+        The runs in grid order (a sample: its points in grid order).
+
+    Raises
+    ------
+    ConfigError
+        For anything wrong in the campaign or in any run's system, naming the
+        campaign file, the field or the run's parameters.
+    """
+    from decosim.system import parse_system
+
+    c = campaign if isinstance(campaign, CampaignSpec) else load_campaign(campaign)
+    base, source = _base_table(c)
+    try:
+        base_spec = parse_system(base, source)
+    except DecosimError as exc:
+        raise ConfigError(f"{_f(c)}: base.system: {exc}") from exc
+    base_case = _base_case(c, base)
+    axes = [a for a in (_fault_axis(c), _record_axis(c, base)) if a is not None]
+    axes += _mismatch_axes(c)
+    va = _variant_axis(c)
+    if va is not None:
+        axes.append(va)
+    sizes = [len(a.values) for a in axes]
+    grid = int(np.prod(sizes, dtype=object)) if sizes else 1
+    if c.sample is not None:
+        if c.sample.n > grid:
+            raise ConfigError(f"{_f(c)}: sample.n: expected at most the grid size {grid}, got {c.sample.n}")
+        rng = np.random.default_rng(c.sample.seed)
+        points = sorted(int(i) for i in rng.choice(grid, size=c.sample.n, replace=False))
+    else:
+        if grid > MAX_RUNS:
+            raise ConfigError(
+                f"{_f(c)}: the full grid has {grid} runs (more than {MAX_RUNS}); add [sample] n = ... "
+                "for a seeded random sample"
+            )
+        points = list(range(grid))
+    facts = _FmuFacts(c, base, source)
+    _check_records(c, axes, base, source)
+    runs: list[RunPlan] = []
+    seen: dict[str, dict[str, Any]] = {}
+    param_cols: list[str] = []
+    for a in axes:
+        for key in a.values[0]["params"]:
+            if key not in param_cols:
+                param_cols.append(key)
+    for idx in points:
+        digits = grid_point(idx, sizes)
+        choice = [a.values[d] for a, d in zip(axes, digits, strict=True)]
+        params: dict[str, Any] = {}
+        for v in choice:
+            params.update(v["params"])
+        table = _apply(c, base, base_case, choice, facts)
+        rid = "r" + digest(table)[:16]
+        if rid in seen:
+            raise ConfigError(
+                f"{_f(c)}: runs {seen[rid]} and {params} give the same system (run {rid}); "
+                "remove the duplicate axis value"
+            )
+        seen[rid] = params
+        try:
+            parse_system(table, source)
+        except DecosimError as exc:
+            raise ConfigError(f"{_f(c)}: run {rid} {_short(params)}: {exc}") from exc
+        key = digest({"source": str(source), **{k: v for k, v in table.items() if k != "cases"}})[:16]
+        runs.append(RunPlan(rid, idx, params, table, source, key))
+    return Expansion(
+        campaign=c,
+        runs=tuple(runs),
+        grid_size=grid,
+        axes=tuple(a.name for a in axes),
+        param_columns=tuple(param_cols),
+        base_name=base_spec.name,
+        base_digest=digest(base)[:16],
+    )
+
+
+def _short(params: Mapping[str, Any]) -> str:
+    return "(" + ", ".join(f"{k}={v}" for k, v in params.items()) + ")"
+
+
+def _check_records(
+    c: CampaignSpec, axes: Sequence[_Axis], base: Mapping[str, Any], source: Path | None
+) -> None:
+    """Read every distinct record of the campaign once (a bad file fails before any run)."""
+    from decosim.records import load_record
+
+    base_dir = source.parent if source is not None else Path.cwd()
+    for a in axes:
+        if a.name != "record":
+            continue
+        done: set[str] = set()
+        for v in a.values:
+            spec = v["record"][1]
+            if spec in done:
+                continue
+            done.add(spec)
+            try:
+                load_record(spec, base_dir)
+            except DecosimError as exc:
+                raise ConfigError(f"{_f(c)}: records.record: {exc}") from exc

@@ -1,0 +1,184 @@
+"""The campaign index (``index.parquet``) and reading run folders back.
+
+The index has one row per run of the campaign: ``run_id``, ``grid_index``, the
+axis values (``fault_kind``, ``K``, ``location``, ``start``, ``record``,
+``scale``, ``mismatch_<name>``, ``variant``), ``status`` (``pending``,
+``completed``, ``failed``), ``attempts``, ``error`` (the last one),
+``error_type``, ``errors`` (JSON list of every attempt's error), ``seconds``
+(worker wall time of the last attempt), ``worker``, ``stable`` and the run's
+metrics flattened to one row (``<metric>`` over all subsystems and
+``<metric>.<subsystem>``).
+
+The run folders are the truth: the index is rewritten atomically (temporary
+name, then rename) as runs finish, and a run whose folder says ``completed`` is
+completed even if the index was not updated before a kill.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "INDEX_FILE",
+    "STATUS_COLUMNS",
+    "flatten_metrics",
+    "folder_metrics",
+    "folder_status",
+    "read_index",
+    "stable_flags",
+    "write_index",
+]
+
+INDEX_FILE = "index.parquet"
+
+#: Bookkeeping columns (the rest are parameters and metrics).
+STATUS_COLUMNS = (
+    "run_id",
+    "grid_index",
+    "status",
+    "attempts",
+    "error",
+    "error_type",
+    "errors",
+    "seconds",
+    "worker",
+    "stable",
+)
+
+_IDENT = ("case", "floor", "instance", "subsystem")
+
+
+def flatten_metrics(metrics: pd.DataFrame | None) -> dict[str, float]:
+    """One run's family metrics (one row per subsystem) as one flat row.
+
+    Each numeric column ``c`` gives ``c.<subsystem>`` per subsystem and ``c``
+    over all of them: the largest for names containing ``max``, the smallest
+    for ``min``, else the mean.
+    """
+    if metrics is None or len(metrics) == 0:
+        return {}
+    ident = next((c for c in ("instance", "subsystem", "floor") if c in metrics.columns), None)
+    row: dict[str, float] = {}
+    for col in metrics.columns:
+        if col in _IDENT or not pd.api.types.is_numeric_dtype(metrics[col]):
+            continue
+        vals = metrics[col].to_numpy(dtype=float)
+        finite = vals[~np.isnan(vals)]
+        if finite.size == 0:
+            agg = math.nan
+        elif "max" in col:
+            agg = float(np.max(finite))
+        elif "min" in col:
+            agg = float(np.min(finite))
+        else:
+            agg = float(np.mean(finite))
+        row[col] = agg
+        if ident is not None:
+            for name, v in zip(metrics[ident], vals, strict=True):
+                row[f"{col}.{name}"] = float(v)
+    return row
+
+
+def folder_status(run_dir: Path) -> tuple[str, str]:
+    """``(status, error)`` of a run folder: ``completed``, ``failed``, ``interrupted`` or ``missing``.
+
+    Reads ``run.json`` (the output-folder protocol): its ``status`` field, or,
+    for folders written before the protocol had one, ``completed`` when every
+    case completed and the run's total time was written at the end.
+    """
+    path = Path(run_dir) / "run.json"
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return "missing", ""
+    except (OSError, ValueError) as exc:
+        return "interrupted", f"unreadable run.json ({exc})"
+    if not isinstance(data, dict):
+        return "interrupted", "run.json is not a table"
+    status = data.get("status")
+    if isinstance(status, str):
+        err = data.get("error") or ""
+        if status == "running":
+            return "interrupted", "run.json says running (the process that wrote it is gone)"
+        return status, str(err)
+    cases = data.get("cases") or {}
+    errors = [
+        str(v.get("error", "")) for v in cases.values() if isinstance(v, dict) and not v.get("completed")
+    ]
+    if errors:
+        return "failed", errors[0]
+    if "seconds" in data and cases:
+        return "completed", ""
+    return "interrupted", "run.json has no end"
+
+
+def folder_metrics(run_dir: Path) -> pd.DataFrame | None:
+    """The run's metrics: ``decosim.open_run(dir).metrics`` where available, else ``metrics.csv``."""
+    run_dir = Path(run_dir)
+    try:
+        import decosim
+
+        open_run = decosim.open_run  # the output-folder reader (issue 6)
+    except AttributeError:
+        open_run = None
+    if open_run is not None:
+        try:
+            m = open_run(run_dir).metrics
+            return m if isinstance(m, pd.DataFrame) else None
+        except Exception:  # fall back to the CSV file below
+            pass
+    path = run_dir / "metrics.csv"
+    return pd.read_csv(path) if path.exists() else None
+
+
+def stable_flags(df: pd.DataFrame, metric: str = "max_abs_drift", limit: float | None = None) -> pd.Series:
+    """True for runs that completed with finite metrics (and ``metric <= limit`` when given)."""
+    ok = df["status"].eq("completed")
+    col = next((c for c in df.columns if c == metric), None) or next(
+        (c for c in df.columns if c.startswith(metric) and "." not in c), None
+    )
+    if col is not None:
+        vals = df[col].astype(float)
+        ok &= np.isfinite(vals)
+        if limit is not None:
+            ok &= vals <= limit
+    return ok.astype(bool)
+
+
+def write_index(rows: Iterable[Mapping[str, Any]], path: Path, columns: Iterable[str] = ()) -> pd.DataFrame:
+    """Write the index atomically (temporary file in the same folder, fsync, rename)."""
+    path = Path(path)
+    df = pd.DataFrame(list(rows))
+    first = [c for c in (*STATUS_COLUMNS[:2], *columns, *STATUS_COLUMNS[2:]) if c in df.columns]
+    df = df[first + [c for c in df.columns if c not in first]]
+    for c in ("error", "error_type", "errors", "worker"):
+        if c in df.columns:
+            df[c] = df[c].fillna("").astype(str)
+    fd, tmp = tempfile.mkstemp(prefix=".index-", suffix=".parquet.tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        df.to_parquet(tmp, index=False)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return df
+
+
+def read_index(path: Path) -> pd.DataFrame | None:
+    """The index, or None if there is none yet."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    return pd.read_parquet(path)

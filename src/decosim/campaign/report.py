@@ -1,0 +1,277 @@
+"""``decosim campaign-report DIR``: pandas summary tables and figures of a campaign.
+
+From ``index.parquet`` (one row per run: parameters, status, metrics):
+
+- ``by_fault.csv``: the worst (largest) value of the report metric (default
+  ``max_abs_drift``, the largest inter-storey drift over all floors, m) per
+  fault location x fault (kind and magnitude K) x controller variant, over the
+  other axes;
+- ``by_axis.csv``: for every axis value, runs, completed, stable fraction and
+  the metric's mean / max;
+- ``worst.csv``: the worst runs (largest metric) with their parameters;
+- ``stability.csv``: the fraction of runs that stayed stable (completed with
+  finite metrics, and the metric within ``report.drift_limit`` when given);
+- ``failures.csv``: failed runs with their error;
+- figures: ``heatmap.png`` (location x fault, one panel per variant) and
+  ``boxplot.png`` (the metric's distribution per location or per variant).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from decosim.campaign.index import INDEX_FILE, STATUS_COLUMNS, read_index, stable_flags
+from decosim.errors import ConfigError
+
+__all__ = ["CampaignReport", "campaign_report", "fault_label", "load_campaign_index"]
+
+
+@dataclass(frozen=True)
+class CampaignReport:
+    """The summary tables (DataFrames) and the files written."""
+
+    metric: str
+    tables: dict[str, pd.DataFrame]
+    files: tuple[Path, ...] = field(default=())
+
+    def text(self) -> str:
+        """The tables as printed by ``decosim campaign-report``."""
+        parts = []
+        titles = {
+            "by_fault": f"worst {self.metric} per fault location x fault (max over the other axes)",
+            "stability": "runs that stayed stable",
+            "by_axis": "per axis value",
+            "worst": f"worst runs by {self.metric}",
+            "failures": "failed runs",
+        }
+        with pd.option_context(
+            "display.width",
+            200,
+            "display.max_columns",
+            30,
+            "display.float_format",
+            "{:.4g}".format,
+            "display.max_colwidth",
+            90,
+        ):
+            for key, title in titles.items():
+                tab = self.tables.get(key)
+                if tab is None or tab.empty:
+                    continue
+                parts.append(f"{title}:\n{tab.to_string()}\n")
+        return "\n".join(parts)
+
+
+def fault_label(kind: object, K: object) -> str:
+    """``"step K=0.7"``, ``"stuck"``, ``"noise"``, ``"none"``."""
+    if kind == "step":
+        return f"step K={float(K):g}"  # type: ignore[arg-type]
+    return str(kind)
+
+
+def load_campaign_index(folder: str | Path) -> tuple[pd.DataFrame, dict]:
+    """``(index, campaign.json)`` of a campaign folder.
+
+    Raises
+    ------
+    ConfigError
+        If the folder holds no campaign.
+    """
+    folder = Path(folder)
+    idx = read_index(folder / INDEX_FILE)
+    if idx is None:
+        raise ConfigError(f"{folder}: not a campaign folder (no {INDEX_FILE}; run `decosim campaign` first)")
+    try:
+        meta = json.loads((folder / "campaign.json").read_text())
+    except (OSError, ValueError):
+        meta = {}
+    return idx, meta
+
+
+def _metric_column(df: pd.DataFrame, metric: str) -> str:
+    if metric in df.columns:
+        return metric
+    cand = [c for c in df.columns if c.startswith(metric) and "." not in c]
+    if cand:
+        return cand[0]
+    metrics = [
+        c
+        for c in df.columns
+        if c not in STATUS_COLUMNS and "." not in c and pd.api.types.is_float_dtype(df[c])
+    ]
+    raise ConfigError(
+        f"report.metric: no metric {metric!r} in the index (metrics: {', '.join(metrics) or 'none'})"
+    )
+
+
+def campaign_report(
+    folder: str | Path,
+    *,
+    out: str | Path | None = None,
+    metric: str | None = None,
+    figures: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> CampaignReport:
+    """Build the summary tables of a campaign folder; write them as CSV (and figures as PNG).
+
+    Parameters
+    ----------
+    folder : path
+        The campaign folder (``decosim campaign --out``).
+    out : path, optional
+        Where to write (default ``<folder>/report``).
+    metric : str, optional
+        Metric column (default: ``report.metric`` of the campaign, ``max_abs_drift``).
+    figures : bool
+        Write ``heatmap.png`` and ``boxplot.png``.
+    """
+    folder = Path(folder)
+    df, meta = load_campaign_index(folder)
+    rep = meta.get("report", {}) if isinstance(meta.get("report"), dict) else {}
+    limit = rep.get("drift_limit")
+    params = [p for p in meta.get("parameters", []) if p in df.columns]
+    if not params:
+        params = [
+            c
+            for c in df.columns
+            if c in ("fault_kind", "K", "location", "start", "record", "scale", "variant")
+            or c.startswith("mismatch_")
+        ]
+    if len(df) == 0:
+        raise ConfigError(f"{folder}: the campaign has no runs")
+    mcol = None
+    try:
+        mcol = _metric_column(df, metric or rep.get("metric", "max_abs_drift"))
+    except ConfigError:
+        if metric is not None or df["status"].eq("completed").any():
+            raise
+    df = df.copy()
+    df["stable"] = stable_flags(df, mcol or "max_abs_drift", limit)
+    if "fault_kind" in df.columns:
+        df["fault"] = [fault_label(k, K) for k, K in zip(df["fault_kind"], df.get("K", np.nan), strict=True)]
+    tables: dict[str, pd.DataFrame] = {}
+    ok = df[df["status"] == "completed"]
+
+    # worst metric per location x fault (x variant)
+    if mcol is not None and "fault" in df.columns:
+        rows = [c for c in ("variant", "location") if c in df.columns]
+        sub = ok.assign(location=ok["location"].replace("", "(none)")) if "location" in ok else ok
+        if rows and len(sub):
+            tab = sub.pivot_table(index=rows, columns="fault", values=mcol, aggfunc="max", sort=False)
+            tab.columns.name = f"{mcol} (max)"
+            tables["by_fault"] = tab
+    # per axis value
+    per_axis = []
+    for p in params + (["fault"] if "fault" in df.columns else []):
+        if p in ("K", "fault_kind"):  # covered by 'fault'
+            continue
+        for val, g in df.groupby(p, dropna=False, sort=False):
+            m = g.loc[g["status"] == "completed", mcol] if mcol else pd.Series(dtype=float)
+            per_axis.append(
+                {
+                    "axis": p,
+                    "value": val if not (isinstance(val, float) and math.isnan(val)) else "",
+                    "runs": len(g),
+                    "completed": int((g["status"] == "completed").sum()),
+                    "failed": int((g["status"] == "failed").sum()),
+                    "stable_fraction": float(g["stable"].mean()),
+                    f"{mcol}_mean": float(m.mean()) if len(m) else math.nan,
+                    f"{mcol}_max": float(m.max()) if len(m) else math.nan,
+                }
+            )
+    if per_axis:
+        tables["by_axis"] = pd.DataFrame(per_axis).set_index(["axis", "value"])
+    # stability overall
+    tables["stability"] = pd.DataFrame(
+        [
+            {
+                "runs": len(df),
+                "completed": int((df["status"] == "completed").sum()),
+                "failed": int((df["status"] == "failed").sum()),
+                "pending": int((df["status"] == "pending").sum()),
+                "stable": int(df["stable"].sum()),
+                "stable_fraction": float(df["stable"].mean()),
+                "drift_limit": limit if limit is not None else math.nan,
+            }
+        ]
+    )
+    if mcol is not None and len(ok):
+        cols = ["run_id", *[p for p in params if p in ok.columns], mcol]
+        tables["worst"] = (
+            ok.sort_values(mcol, ascending=False, kind="stable")[cols].head(10).reset_index(drop=True)
+        )
+    bad = df[df["status"] == "failed"]
+    if len(bad):
+        cols = ["run_id", *params, "attempts", "error_type", "error"]
+        tables["failures"] = bad[[c for c in cols if c in bad.columns]].reset_index(drop=True)
+
+    dest = Path(out) if out is not None else folder / "report"
+    dest.mkdir(parents=True, exist_ok=True)
+    files: list[Path] = []
+    for key, tab in tables.items():
+        path = dest / f"{key}.csv"
+        tab.to_csv(path)
+        files.append(path)
+    if figures and mcol is not None and len(ok):
+        files += _figures(ok, mcol, dest)
+    return CampaignReport(mcol or "", tables, tuple(files))
+
+
+def _figures(ok: pd.DataFrame, mcol: str, dest: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    axes = [
+        c
+        for c in ("location", "fault", "variant", "record", "scale")
+        if c in ok.columns and ok[c].nunique() > 1
+    ]
+    axes += [c for c in ok.columns if c.startswith("mismatch_") and ok[c].nunique() > 1]
+    if len(axes) >= 2:
+        r, c = axes[0], axes[1]
+        panels = [(None, ok)]
+        if "variant" in ok.columns and ok["variant"].nunique() > 1 and "variant" not in (r, c):
+            panels = list(ok.groupby("variant", sort=False))
+        fig, axs = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2), squeeze=False)
+        for ax, (name, g) in zip(axs[0], panels, strict=True):
+            tab = g.pivot_table(index=r, columns=c, values=mcol, aggfunc="max", sort=False)
+            im = ax.imshow(tab.to_numpy(dtype=float), aspect="auto", cmap="viridis")
+            ax.set_xticks(range(tab.shape[1]), [str(x) for x in tab.columns], rotation=30, ha="right")
+            ax.set_yticks(range(tab.shape[0]), [str(x) for x in tab.index])
+            ax.set_xlabel(c)
+            ax.set_ylabel(r)
+            for (i, j), v in np.ndenumerate(tab.to_numpy(dtype=float)):
+                if np.isfinite(v):
+                    ax.text(j, i, f"{v:.3g}", ha="center", va="center", color="w", fontsize=8)
+            ax.set_title(f"max {mcol}" + (f" ({name})" if name is not None else ""))
+            fig.colorbar(im, ax=ax)
+        fig.tight_layout()
+        path = dest / "heatmap.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(path)
+    if axes:
+        by = "variant" if "variant" in axes else axes[0]
+        groups = list(ok.groupby(by, sort=False))
+        fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(groups) + 2), 4.2))
+        ax.boxplot([g[mcol].dropna().to_numpy() for _, g in groups], tick_labels=[str(k) for k, _ in groups])
+        ax.set_xlabel(by)
+        ax.set_ylabel(mcol)
+        ax.set_title(f"{mcol} over the campaign's runs, by {by}")
+        plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
+        fig.tight_layout()
+        path = dest / "boxplot.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(path)
+    return files
