@@ -290,10 +290,11 @@ def test_small_campaign_divergence_resume_and_retries(tmp_path, client):
     bad = idx[idx.mismatch_mass != 0]
     assert (ok.status == "completed").all() and ok.stable.all()
     assert (ok.max_abs_drift > 0).all() and np.isfinite(ok["max_abs_drift.floor3"]).all()
+    assert ok.assembly_reused.sum() >= 1  # the worker-level assembly cache took effect
     # the diverging runs are failed with the reason, and did not stop the others
     assert (bad.status == "failed").all() and (~bad.stable).all()
     for err in bad.error:
-        assert "semi-active" in err and ("not finite" in err or "failed at t" in err or "diverg" in err), err
+        assert "semi-active" in err and " t = " in err, err  # the case and the time it diverged
     assert (bad.attempts == 1).all()
     assert json.loads((out / "campaign.json").read_text())["runs"] == 10
     before = _mtimes(out, ok.index)

@@ -114,6 +114,12 @@ _ASSEMBLIES: dict[str, tuple[Any, dict[str, dict[str, Any]]]] = {}
 _MAX_ASSEMBLIES = 16
 
 
+class _Reuse:
+    """Whether the last run on this worker reused a cached assembly."""
+
+    hit = False
+
+
 @contextlib.contextmanager
 def _reuse_assembly(key: str | None) -> Iterator[None]:
     """Let ``run_system`` reuse this worker's assembly of the same system (same ``key``).
@@ -125,17 +131,31 @@ def _reuse_assembly(key: str | None) -> Iterator[None]:
     end of each run (the output-folder protocol terminates them) and
     instantiated again by the next one, from the same extracted binary. Each
     unit's configured parameters are restored before a reuse, so nothing of one
-    run's case leaks into the next.
+    run's case leaks into the next. ``run_system`` has no argument for a
+    prepared assembly, so the modules of the run path that call
+    :func:`decosim.assembly.assemble` see a caching wrapper for the duration of
+    the call (one thread per worker); the index column ``assembly_reused``
+    shows that it took effect.
     """
-    import decosim.experiment as experiment
+    import sys
 
-    original = getattr(experiment, "assemble", None)
-    if key is None or original is None:
+    import decosim.assembly
+    import decosim.experiment  # the run path must be loaded to be patched
+
+    original = decosim.assembly.assemble
+    _Reuse.hit = False
+    mods = [
+        m
+        for name in ("decosim.experiment", "decosim.rundir")
+        if (m := sys.modules.get(name)) is not None and getattr(m, "assemble", None) is original
+    ]
+    if key is None or not mods:
         yield
         return
 
     def assemble(system: Any) -> Any:
         hit = _ASSEMBLIES.get(key)
+        _Reuse.hit = hit is not None
         if hit is None:
             asm = original(system)
             saved = {
@@ -150,14 +170,16 @@ def _reuse_assembly(key: str | None) -> Iterator[None]:
                 u.parameters = dict(saved[u.name])
         return asm
 
-    experiment.assemble = assemble
+    for m in mods:
+        m.assemble = assemble  # type: ignore[attr-defined]
     try:
         yield
     except BaseException:
         _ASSEMBLIES.pop(key, None)  # a failed run may leave an instance in an error state
         raise
     finally:
-        experiment.assemble = original
+        for m in mods:
+            m.assemble = original  # type: ignore[attr-defined]
 
 
 def execute_run(
@@ -203,6 +225,7 @@ def execute_run(
         if status != "completed":
             raise DecosimError(f"run folder says {status}: {err}")
         row.update(status="completed", error="", error_type="", **flatten_metrics(folder_metrics(out)))
+        row["assembly_reused"] = _Reuse.hit
     except DecosimError as exc:
         _ASSEMBLIES.pop(assembly_key or "", None)
         row.update(status="failed", error=str(exc)[:4000], error_type=type(exc).__name__)
