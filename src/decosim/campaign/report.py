@@ -162,7 +162,7 @@ def campaign_report(
     # worst metric per location x fault (x variant)
     if mcol is not None and "fault" in df.columns:
         rows = [c for c in ("variant", "location") if c in df.columns]
-        sub = ok.assign(location=ok["location"].replace("", "(none)")) if "location" in ok else ok
+        sub = ok.assign(location=ok["location"].replace("", "(no fault)")) if "location" in ok else ok
         if rows and len(sub):
             tab = sub.pivot_table(index=rows, columns="fault", values=mcol, aggfunc="max", sort=False)
             tab.columns.name = f"{mcol} (max)"
@@ -220,7 +220,8 @@ def campaign_report(
         tab.to_csv(path)
         files.append(path)
     if figures and mcol is not None and len(ok):
-        files += _figures(ok, mcol, dest)
+        shown = ok.assign(location=ok["location"].replace("", "(no fault)")) if "location" in ok else ok
+        files += _figures(shown, mcol, dest)
     return CampaignReport(mcol or "", tables, tuple(files))
 
 
@@ -253,7 +254,7 @@ def _figures(ok: pd.DataFrame, mcol: str, dest: Path) -> list[Path]:
             for (i, j), v in np.ndenumerate(tab.to_numpy(dtype=float)):
                 if np.isfinite(v):
                     ax.text(j, i, f"{v:.3g}", ha="center", va="center", color="w", fontsize=8)
-            ax.set_title(f"max {mcol}" + (f" ({name})" if name is not None else ""))
+            ax.set_title(f"worst {mcol}" + (f" ({name})" if name is not None else ""))
             fig.colorbar(im, ax=ax)
         fig.tight_layout()
         path = dest / "heatmap.png"
