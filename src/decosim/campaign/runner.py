@@ -132,9 +132,9 @@ def _reuse_assembly(key: str | None) -> Iterator[None]:
     instantiated again by the next one, from the same extracted binary. Each
     unit's configured parameters are restored before a reuse, so nothing of one
     run's case leaks into the next. ``run_system`` has no argument for a
-    prepared assembly, so the modules of the run path that call
-    :func:`decosim.assembly.assemble` see a caching wrapper for the duration of
-    the call (one thread per worker); the index column ``assembly_reused``
+    prepared assembly, so :func:`decosim.assembly.assemble` (and any module-level
+    alias of it on the run path) is a caching wrapper for the duration of the
+    call (one thread per worker); the index column ``assembly_reused``
     shows that it took effect.
     """
     import sys
@@ -144,7 +144,7 @@ def _reuse_assembly(key: str | None) -> Iterator[None]:
 
     original = decosim.assembly.assemble
     _Reuse.hit = False
-    mods = [
+    mods = [decosim.assembly] + [  # the module itself (run_system imports it at call time) and aliases
         m
         for name in ("decosim.experiment", "decosim.rundir")
         if (m := sys.modules.get(name)) is not None and getattr(m, "assemble", None) is original
