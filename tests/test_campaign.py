@@ -257,6 +257,7 @@ def client():
 
 SMALL = (
     BASE
+    + "coupling_check = false   # let the mismatched runs diverge instead of being refused up front\n"
     + """
 [faults]
 kind = ["step", "none"]
@@ -322,6 +323,7 @@ def test_small_campaign_divergence_resume_and_retries(tmp_path, client):
     by_fault = rep.tables["by_fault"]
     base = EXAMPLES["building-quick"][1]()
     base["simulation"]["stop"] = STOP
+    base["simulation"]["coupling_check"] = False
     semi = next(c for c in base["cases"] if c["name"] == "semi-active")
     for loc, floors in (("floor1", [1]), ("floor1+floor2", [1, 2])):
         for K in (0.5, 1.0):

@@ -360,6 +360,8 @@ def _apply(
         sim["stop"] = c.base.stop
     if c.base.step is not None:
         sim["step"] = c.base.step
+    if c.base.coupling_check is not None:
+        sim["coupling_check"] = c.base.coupling_check
     table["simulation"] = sim
     case = copy.deepcopy(dict(base_case))
     params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in (case.get("parameters") or {}).items()}

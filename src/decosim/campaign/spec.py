@@ -87,12 +87,16 @@ class BaseSpec(_Model):
         disabled components and faults); needed when the system has several.
     stop, step : float, optional
         Override ``[simulation] stop`` / ``step`` (short runs).
+    coupling_check : bool, optional
+        Override ``[simulation] coupling_check`` (false: let runs that the
+        step makes unstable diverge, recorded as failed, instead of refusing them).
     """
 
     system: str = Field(min_length=1)
     case: str | None = None
     stop: Positive | None = None
     step: Positive | None = None
+    coupling_check: bool | None = None
 
 
 class FaultAxes(_Model):
