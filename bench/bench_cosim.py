@@ -48,7 +48,10 @@ def decosim_run(
     stop: float, repeat: int, controllers: bool, inputs: str, engine: str = "python"
 ) -> tuple[float, float]:
     """Best wall time of ``Master.run`` and the max |top drift| of the last run."""
-    table = building_system(N, record=RECORD, stop=stop, step=STEP, controllers=controllers, cases="nominal")
+    table = building_system(
+        N, geometry="thesis", profile="thesis", record=RECORD, stop=stop, step=STEP,
+        controllers=controllers, cases="nominal",
+    )
     table["simulation"]["inputs"] = inputs
     system = parse_system(table)
     asm = assemble(system)  # FMU loading and controller design: not timed
@@ -69,7 +72,10 @@ def bare_run(stop: float, repeat: int) -> tuple[float, float]:
     md = read_fmu(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     unzipdir = extract(str(path))
-    table = building_system(N, record=RECORD, stop=stop, step=STEP, controllers=False, cases="nominal")
+    table = building_system(
+        N, geometry="thesis", profile="thesis", record=RECORD, stop=stop, step=STEP,
+        controllers=False, cases="nominal",
+    )
     params = [c["parameters"] for c in table["components"] if c["type"] == "fmu"]
     fmus = []
     for i in range(N):

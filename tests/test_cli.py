@@ -64,7 +64,14 @@ def test_new_building_20_floors(tmp_path: Path, capsys, monkeypatch) -> None:
     assert system.meta["floors"] == [f"floor{i}" for i in range(1, 21)]
     # top floor has no storey above; the others know the stiffness above them
     assert "k_above" not in system.component("floor20").options["parameters"]
-    assert system.component("floor1").options["parameters"]["k_above"] == 1.8e6
+    # generated buildings: uniform storeys, storey dampers on the drift (not reading R3.10)
+    assert system.component("floor1").options["parameters"]["k_above"] == 1.6e6
+    assert all(c.options["parameters"]["damper_geometry"] == 1 for c in floors)
+    assert system.meta["family"] == "building" and system.meta["damper_geometry"] == "drift"
+    names = [c.name for c in system.cases]
+    assert "70% fault floors 1-7" in names  # the lower third
+    every = system.cases[names.index("70% fault all floors")]
+    assert sorted(f.target for f in every.faults) == sorted(f"floor{i}.u" for i in range(1, 21))
 
 
 def test_new_building_to_stdout_without_controllers(capsys) -> None:
@@ -129,8 +136,8 @@ def test_run_tiny_system_writes_everything(tiny: Path, tmp_path: Path, capsys) -
     for _, row in m.iterrows():
         sub = df[df["case"] == row["case"]]
         fl = f"floor{row['floor']}"
-        assert row["max_abs_x"] == pytest.approx(np.max(np.abs(sub[f"{fl}.x"])))
-        assert row["max_abs_drift"] == pytest.approx(np.max(np.abs(sub[f"{fl}.drift"])))
+        assert row["peak_displacement_m"] == pytest.approx(np.max(np.abs(sub[f"{fl}.x"])))
+        assert row["peak_drift_m"] == pytest.approx(np.max(np.abs(sub[f"{fl}.drift"])))
 
     figs = sorted((out / "figures").glob("*.png"))
     assert figs
@@ -201,8 +208,10 @@ def test_documented_example_loads_and_matches_generator() -> None:
     assert {(c.src, c.dst) for c in system.connections} == expected_building_connections(3)
     assert len(system.cases) == 7
     assert system.n_steps == 53700
-    # the comments changed nothing: same table as `decosim new building --floors 3`
-    assert tomllib.loads(EXAMPLE.read_text()) == tomllib.loads(building_toml(building_system(3)))
+    # the comments changed nothing: same table as `decosim new building --floors 3 --geometry thesis
+    # --profile thesis`
+    thesis = building_system(3, geometry="thesis", profile="thesis")
+    assert tomllib.loads(EXAMPLE.read_text()) == tomllib.loads(building_toml(thesis))
     text = EXAMPLE.read_text()
     for word in (
         "[simulation]",

@@ -52,7 +52,9 @@ def test_run_uses_a_design_file(tmp_path, floor_fmu) -> None:
     """A system file can take its gains from `decosim design --out` (gains_from)."""
     gains = tmp_path / "g.json"
     assert main(["design", "building-quick", "-a", "3-4", "--out", str(gains)]) == 0
-    table = building_system(3, stop=0.05, cases="nominal", name="from-file")
+    table = building_system(
+        3, geometry="thesis", profile="thesis", stop=0.05, cases="nominal", name="from-file"
+    )
     for comp in table["components"]:
         if comp["type"] == "ismc":
             comp.pop("design")
@@ -83,7 +85,7 @@ def test_one_shot_design_on_the_fly_sees_every_subsystem(floor_fmu) -> None:
     from decosim.design.state_feedback import alg_3_4
     from decosim.system import parse_system
 
-    table = building_system(3, stop=0.01, cases="nominal", design="3-4")
+    table = building_system(3, geometry="thesis", profile="thesis", stop=0.01, cases="nominal", design="3-4")
     asm = assemble(parse_system(table))
     objs = {name: d["design"]["objective"]["eps"] for name, d in asm.designs.items()}
     assert len(set(objs.values())) == 1  # the shared eps of the one-shot problem
@@ -101,6 +103,6 @@ def test_overlapping_design_is_refused_for_an_ismc_controller(floor_fmu) -> None
     from decosim.errors import ConfigError
     from decosim.system import parse_system
 
-    table = building_system(3, stop=0.01, cases="nominal", design="3-6")
+    table = building_system(3, geometry="thesis", profile="thesis", stop=0.01, cases="nominal", design="3-6")
     with pytest.raises(ConfigError, match="overlapping gains"):
         assemble(parse_system(table))

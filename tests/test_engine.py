@@ -42,7 +42,9 @@ def native_calls(monkeypatch):
 
 
 def _system(controllers: bool):
-    system = parse_system(building_system(3, stop=STOP, controllers=controllers, ismc="bound"))
+    system = parse_system(building_system(
+        3, geometry="thesis", profile="thesis", stop=STOP, controllers=controllers, ismc="bound"
+    ))
     return system, assemble(system)
 
 

@@ -192,7 +192,10 @@ def test_section_2732_scenario_reaches_the_plant_as_specified(floor_fmu) -> None
     from decosim.master import Master
     from decosim.system import parse_system
 
-    table = building_system(3, scale=0.1, stop=20.0, ismc="bound", scenario_2732=True, cases="thesis")
+    table = building_system(
+        3, geometry="thesis", profile="thesis", scale=0.1, stop=20.0, ismc="bound",
+        scenario_2732=True, cases="thesis",
+    )
     case = next(c for c in table["cases"] if c["name"] == "stuck/noise/failure floor 1")
     # passive plants ignore u, so the loop stays bounded and the command itself can be checked
     case["parameters"] = {f"floor{i}": {"damper_mode": 1} for i in (1, 2, 3)}

@@ -255,11 +255,8 @@ def test_validate_reports_fmpy_problems(floor_fmu, tmp_path):
     def edit(name, data):
         if name != "modelDescription.xml":
             return data
-        return data.replace(
-            b'<Real start="0.0"/>\n    </ScalarVariable>\n    <!-- index 8',
-            b"<Real/>\n    </ScalarVariable>\n    <!-- index 8",
-            1,
-        )
+        head, sep, tail = data.partition(b'name="x_below"')  # the first input
+        return head + sep + tail.replace(b'<Real start="0.0"/>', b"<Real/>", 1)
 
     broken = _rewrite(floor_fmu, tmp_path / "nostart.fmu", edit)
     problems = validate(broken)

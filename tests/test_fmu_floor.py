@@ -27,6 +27,7 @@ PARAMS = [
     "c",
     "k_above",
     "c_above",
+    "c_abs",
     "k0",
     "c0",
     "alpha0",
@@ -99,10 +100,13 @@ def test_variables_and_structure(floor):
         assert by_name[name].causality == "output" and by_name[name].initial == "exact"
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
     inputs = set(INPUTS)
-    assert set(deps) == {"x", "v", "f", "drift"}
+    assert set(deps) == {"x", "v", "f", "drift", "shear"}
     assert deps["x"] == deps["v"] == set()
-    assert deps["f"] & inputs == {"u"}
+    # f: the command, and the floor below for the storey-drift damper (damper_geometry = 1)
+    assert deps["f"] & inputs == {"u", "x_below", "v_below"}
+    assert deps["shear"] & inputs == {"u", "x_below", "v_below"}
     assert deps["drift"] & inputs == {"x_below"}
+    assert by_name["damper_geometry"].type == "Integer" and by_name["damper_geometry"].start == "0"
     states = [d.variable.derivative.name for d in md.derivatives]
     assert states == ["x", "v"]
     assert [d.variable.name for d in md.derivatives] == ["der(x)", "der(v)"]

@@ -34,7 +34,9 @@ B_344 = (
 
 @pytest.fixture(scope="module")
 def linear3(floor_fmu):
-    system = parse_system(building_system(3, controllers=False, cases="nominal"))
+    system = parse_system(building_system(
+        3, geometry="thesis", profile="thesis", controllers=False, cases="nominal"
+    ))
     asm = assemble(system)
     return linear_system(
         system, {u.name: u for u in asm.units}, overrides={f"floor{i}": {"alpha0": 0.0} for i in (1, 2, 3)}
@@ -126,7 +128,7 @@ def test_ismc_rejects_g_b_singular() -> None:
 @pytest.fixture(scope="module")
 def moderate_runs(floor_fmu):
     """Building under 10 % El Centro, mu from Eq. 3-12 bounds (the building-moderate example)."""
-    table = building_system(3, scale=0.1, stop=4.0, ismc="bound")
+    table = building_system(3, geometry="thesis", profile="thesis", scale=0.1, stop=4.0, ismc="bound")
     system = parse_system(table)
     asm = assemble(system)
     cases = {c.name: c for c in system.cases}
@@ -163,7 +165,7 @@ def test_ismc_closed_loop_is_stable_and_beats_passive(moderate_runs, case: str) 
 
 def test_thesis_tuning_is_close_to_passive(floor_fmu) -> None:
     """Section 3.4.1: with the thesis's small switching gain the result is near the passive damper."""
-    table = building_system(3, stop=6.0, ismc="thesis")
+    table = building_system(3, geometry="thesis", profile="thesis", stop=6.0, ismc="thesis")
     system = parse_system(table)
     asm = assemble(system)
     cases = {c.name: c for c in system.cases}
@@ -182,12 +184,12 @@ def test_thesis_tuning_is_close_to_passive(floor_fmu) -> None:
 def test_metrics_report_whether_the_sliding_mode_held(ismc: str, scale: float, held: bool, tmp_path) -> None:
     from decosim.experiment import run_system
 
-    table = building_system(3, stop=3.0, ismc=ismc, scale=scale)
+    table = building_system(3, geometry="thesis", profile="thesis", stop=3.0, ismc=ismc, scale=scale)
     table["cases"] = [c for c in table["cases"] if c["name"] in ("passive", "semi-active")]
     res = run_system(parse_system(table), tmp_path, figures=False, progress=False)
     m = res.metrics
-    assert m[m.case == "passive"]["sliding_held"].isna().all()  # controllers disabled
-    frac = m[m.case == "semi-active"]["sliding_held"].to_numpy()
+    assert m[m.case == "passive"]["sliding_held_frac"].isna().all()  # controllers disabled
+    frac = m[m.case == "semi-active"]["sliding_held_frac"].to_numpy()
     if held:
         assert np.all(frac > 0.99)
     else:  # mu = 20 N cannot match El Centro's matched disturbance (section 3.4.1 tuning)

@@ -23,7 +23,9 @@ def _run(table, case: str, engine: str = "auto"):
 
 @pytest.fixture(scope="module")
 def overlapping(floor_fmu):
-    table = building_system(3, stop=3.0, design="3-6", interconnections="known")
+    table = building_system(
+        3, geometry="thesis", profile="thesis", stop=3.0, design="3-6", interconnections="known"
+    )
     table["record"]["signals"] += [
         f"ctrl{i}.floor{j}_{v}" for i in (1, 2, 3) for j in (1, 2, 3) if i != j for v in ("x", "v")
     ]
@@ -65,14 +67,18 @@ def test_controllers_use_the_overlapping_gains_of_algorithm_3_6(overlapping) -> 
 
 
 def test_native_engine_equals_python_with_known_interconnections(floor_fmu) -> None:
-    table = building_system(3, stop=0.5, design="3-6", interconnections="known")
+    table = building_system(
+        3, geometry="thesis", profile="thesis", stop=0.5, design="3-6", interconnections="known"
+    )
     a, _ = _run(table, "70% fault floor 1", engine="python")
     b, _ = _run(table, "70% fault floor 1", engine="native")
     np.testing.assert_array_equal(a.values, b.values)
 
 
 def test_missing_interconnection_connection_is_named(floor_fmu) -> None:
-    table = building_system(3, stop=0.1, design="3-2", interconnections="known")
+    table = building_system(
+        3, geometry="thesis", profile="thesis", stop=0.1, design="3-2", interconnections="known"
+    )
     table["connections"] = [c for c in table["connections"] if c["to"] != "ctrl1.floor3_v"]
     with pytest.raises(ConfigError, match=r"floor3\.v -> ctrl1\.floor3_v"):
         assemble(parse_system(table))

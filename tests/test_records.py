@@ -1,7 +1,8 @@
 """Ground-motion records: built-in data, the shared CSV, the readers, RecordUnit.
 
-Reference numbers come from /work/shared/data/README.md (its "Checks" table and
-the comparison with the PEER and Chopra versions).
+Reference numbers come from the README of the 0.348 g El Centro record (its
+"Checks" table, copied to src/decosim/data/records/README.md) and the comparison
+with the PEER and Chopra versions.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import decosim
 from decosim.errors import RecordError
 from decosim.master import Master
 from decosim.records import (
@@ -24,7 +26,9 @@ from decosim.records import (
     read_csv,
 )
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "elcentro_1940_ns.csv"
+# the 0.348 g record ships inside the package (builtin:elcentro-1940-ns), so nothing skips
+SHARED = Path(decosim.__file__).resolve().parent / "data" / "records" / "elcentro_1940_ns.csv"
+SHA256 = "429b19617430dabadc0f360808ae352a5a3e63ba4c7453fa38387c36e7d5bbf8"
 
 
 # -- built-in records --------------------------------------------------------------
@@ -63,9 +67,18 @@ def test_builtin_unknown_names_the_known_ones() -> None:
 # -- the shared CSV ----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def shared() -> Record:
-    if not SHARED.exists():
-        pytest.skip(f"{SHARED} not available")
     return read_csv(SHARED)
+
+
+def test_shipped_record_is_the_documented_file() -> None:
+    import hashlib
+
+    assert hashlib.sha256(SHARED.read_bytes()).hexdigest() == SHA256
+    assert SHA256 in (SHARED.parent / "README.md").read_text()
+    rec = builtin_record("elcentro-1940-ns")
+    assert "elcentro-1940-ns" in BUILTIN_RECORDS
+    np.testing.assert_array_equal(rec.values, read_csv(SHARED).values)
+    assert rec.peak / G == pytest.approx(0.34874, abs=1e-5)
 
 
 def test_shared_csv_matches_readme(shared: Record) -> None:

@@ -414,6 +414,10 @@ def cmd_new(args: argparse.Namespace) -> int:
         )
     table = building_system(
         args.floors,
+        geometry=args.geometry,
+        profile=args.profile,
+        rayleigh=args.rayleigh,
+        height=args.storey_height,
         record=args.record,
         stop=args.stop,
         step=args.step,
@@ -586,6 +590,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-controllers", action="store_true", help="no ISMC controllers (passive and no-damper cases)"
     )
     n.add_argument("-o", "--output", metavar="FILE", help="file to write (default: standard output)")
+    # building family: damper geometry and storey profile (decosim.families.building.generator)
+    n.add_argument(
+        "--geometry",
+        choices=["drift", "thesis"],
+        default="drift",
+        help="what each MR damper acts on: the storey drift and its rate, or the floor's motion "
+        "relative to the ground (thesis reading R3.10, used by the chapter 3 examples)",
+    )
+    n.add_argument(
+        "--profile",
+        default="uniform",
+        help="storey properties: uniform, tapered, thesis (the 3-floor pattern of section 3.4), or "
+        "a CSV file with columns mass_kg, stiffness_N_per_m[, damping_N_s_per_m][, height_m], "
+        "one row per storey from the bottom",
+    )
+    n.add_argument("--rayleigh", type=float, metavar="ZETA", help="Rayleigh damping ratio in modes 1 and 2")
+    n.add_argument("--storey-height", type=float, default=3.0, help="storey height [m]")
     n.set_defaults(func=cmd_new)
 
     f = command("fmus", "build or list the plant FMUs")

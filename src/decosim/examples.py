@@ -1,42 +1,77 @@
-"""Built-in examples: ``decosim run <name>``."""
+"""Built-in examples: ``decosim run <name>``.
+
+The chapter 3 examples are the thesis's 3-floor building (profile ``"thesis"``,
+damper geometry ``"thesis"``: reading R3.10). ``building-*-printed`` run the
+gains printed in sections 3.4.1, 3.4.3 and 3.4.4 instead of our LMI designs:
+with the thesis parameters the LMIs return gains of order 1e-6 (reading R3.11),
+so the three designs give the same run, while the printed gains give the
+force ranges of Table 3-1 (-20 … 20, -400 … 600, -150 … 150 N).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
 
-from decosim.building import building_system
 from decosim.errors import ConfigError
+from decosim.families.building.generator import building_system
 from decosim.system import SystemSpec, parse_system
 
 __all__ = ["EXAMPLES", "example"]
+
+
+def _thesis(**kw: Any) -> dict[str, Any]:
+    """The 3-floor building of section 3.4 (thesis profile and damper reading R3.10)."""
+    return building_system(3, geometry="thesis", profile="thesis", **kw)
+
+
+def _printed(alg: str, name: str) -> dict[str, Any]:
+    """The gains printed in the thesis for ``alg`` (:mod:`decosim.design.printed`)."""
+    known = "known" if alg == "3-6" else "unknown"
+    return _thesis(design=f"{alg}-printed", interconnections=known, name=name)
+
 
 #: name -> (description, builder of the system table)
 EXAMPLES: dict[str, tuple[str, Callable[[], dict[str, Any]]]] = {
     "building-elcentro": (
         "3-floor building of thesis section 3.4 under El Centro 1940 (PEER RSN6 180), 53.7 s: "
         "no damper, passive, LMI+ISMC (Alg. 3-2) and the four fault cases",
-        lambda: building_system(3, name="building-elcentro"),
+        lambda: _thesis(name="building-elcentro"),
     ),
     "building-moderate": (
         "the same building under El Centro scaled to 10 % (PGA 0.028 g), 20 s, with mu from "
         "Eq. 3-12 bounds: the ISM holds the sliding mode, also with 70 % faults",
-        lambda: building_system(3, scale=0.1, stop=20.0, ismc="bound", name="building-moderate"),
+        lambda: _thesis(scale=0.1, stop=20.0, ismc="bound", name="building-moderate"),
     ),
     "building-overlapping": (
         "the building-elcentro cases with known interconnections (section 3.4.4): sliding surface "
         "Eq. 3-51 and overlapping gains of Algorithm 3-6",
-        lambda: building_system(3, design="3-6", interconnections="known", name="building-overlapping"),
+        lambda: _thesis(design="3-6", interconnections="known", name="building-overlapping"),
     ),
     "building-quick": (
         "the same building, first 10 s of the record, no damper / passive / semi-active / 70% fault",
         lambda: _quick(),
     ),
+    "building-3-2-printed": (
+        "building-elcentro with the gains printed in section 3.4.1 (Alg. 3-2) instead of our LMI "
+        "design (reading R3.11): Table 3-1's -20 ... 20 N row",
+        lambda: _printed("3-2", "building-3-2-printed"),
+    ),
+    "building-3-4-printed": (
+        "building-elcentro with the one-shot gains printed in section 3.4.3 (Alg. 3-4): "
+        "Table 3-1's -400 ... 600 N row",
+        lambda: _printed("3-4", "building-3-4-printed"),
+    ),
+    "building-3-6-printed": (
+        "building-overlapping with the overlapping gains printed in section 3.4.4 (Alg. 3-6): "
+        "Table 3-1's -150 ... 150 N row",
+        lambda: _printed("3-6", "building-3-6-printed"),
+    ),
 }
 
 
 def _quick() -> dict[str, Any]:
-    table = building_system(3, stop=10.0, name="building-quick")
+    table = _thesis(stop=10.0, name="building-quick")
     keep = {"no damper", "passive", "semi-active", "70% fault floor 1"}
     table["cases"] = [c for c in table["cases"] if c["name"] in keep]
     return table

@@ -159,4 +159,6 @@ def linear_system(
     B_full = B @ (F @ Dy + G)
     if not np.all(np.isfinite(A_full)):
         raise ConfigError("linearised interconnection is not finite")
+    for M_ in (A_full, B_full, Cy, Dy):  # round-off of the inverse is zero (an exact 0 coupling stays 0)
+        M_[np.abs(M_) < 1e-13 * np.abs(M_).max(initial=0.0)] = 0.0
     return LinearSystem(A_full, B_full, Cy, Dy, states, tuple(free), outs, blocks, models)

@@ -125,7 +125,83 @@ def linearize_fmu(
         A state, input, output or parameter the FMU does not have.
     FmuError
         The FMU cannot be read, loaded or instantiated, or an FMI call failed.
+
+    Notes
+    -----
+    Results are cached for the process by (FMU content digest, parameters,
+    states, inputs, outputs, operating point, method): a 1000-floor building
+    of identical floors linearises each distinct floor once. Errors are not cached.
     """
+    key = (
+        _digest(Path(path)),
+        _freeze(parameters),
+        None if states is None else tuple(states),
+        None if inputs is None else tuple(inputs),
+        tuple(outputs),
+        _freeze(operating_point),
+        float(h),
+        float(delta),
+        method,
+    )
+    hit = _CACHE.get(key)
+    if hit is None:
+        hit = _linearize(
+            path,
+            states=states,
+            inputs=inputs,
+            outputs=outputs,
+            parameters=parameters,
+            operating_point=operating_point,
+            h=h,
+            delta=delta,
+            method=method,
+            where=where,
+        )
+        if len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = hit
+    return LinearModel(
+        hit.A.copy(), hit.B.copy(), hit.C.copy(), hit.D.copy(), hit.states, hit.inputs, hit.outputs
+    )
+
+
+_CACHE: dict[tuple, LinearModel] = {}
+_CACHE_SIZE = 4096
+_DIGESTS: dict[tuple[str, int, int], str] = {}
+
+
+def _digest(path: Path) -> str:
+    """sha256 of the FMU file (memoised by path, size and modification time)."""
+    import hashlib
+
+    try:
+        st = path.stat()
+    except OSError:
+        return f"missing:{path}"  # _linearize reports the error
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _DIGESTS:
+        _DIGESTS[key] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return _DIGESTS[key]
+
+
+def _freeze(values: Mapping[str, Any] | None) -> tuple:
+    return tuple(sorted((str(k), repr(v)) for k, v in (values or {}).items()))
+
+
+def _linearize(
+    path: str | Path,
+    *,
+    states: Sequence[str] | None,
+    inputs: Sequence[str] | None,
+    outputs: Sequence[str],
+    parameters: Mapping[str, Any] | None,
+    operating_point: Mapping[str, float] | None,
+    h: float,
+    delta: float,
+    method: str,
+    where: str,
+) -> LinearModel:
+    """:func:`linearize_fmu` without the cache."""
     from decosim.fmu_unit import _FmuLog, load_slave
     from decosim.fmus.inspect import read_fmu
 

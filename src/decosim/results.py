@@ -2,8 +2,8 @@
 
 :class:`RunResult` holds one case (``time`` and one column per recorded signal
 ``<instance>.<variable>``); :func:`to_frame` stacks cases into the long table
-written as ``results.parquet`` (a ``case`` column). :func:`building_metrics`
-computes the Table 3-1 quantities per case and floor.
+written as ``results.parquet`` (a ``case`` column). The building metrics live
+in :mod:`decosim.families.building.metrics` (:func:`building_metrics` here forwards).
 """
 
 from __future__ import annotations
@@ -87,41 +87,9 @@ def building_metrics(
     df: pd.DataFrame,
     floors: Sequence[str],
     sliding: Mapping[str, tuple[str, float]] | None = None,
+    meta: Mapping[str, object] | None = None,
 ) -> pd.DataFrame:
-    """Per case and floor: the quantities of Table 3-1 and Figs. 3-10 … 3-16.
+    """Compatibility: :func:`decosim.families.building.metrics.building_metrics`."""
+    from decosim.families.building.metrics import building_metrics as impl
 
-    Parameters
-    ----------
-    df : DataFrame
-        Stacked results (:func:`to_frame`) with ``<floor>.x``, ``<floor>.drift``,
-        ``<floor>.f`` and, where recorded, ``<floor>.u`` columns.
-    floors : sequence of str
-        Floor instance names, bottom to top.
-    sliding : dict, optional
-        ``floor -> (controller, beta)``: adds ``sliding_held``, the fraction of
-        communication points at which that controller's ``|sigma| <= beta``
-        (the ISM boundary layer); NaN where the controller did not act.
-
-    Returns
-    -------
-    DataFrame
-        Columns ``case, floor, max_abs_x, max_abs_drift, f_min, f_max, u_min, u_max``
-        (metres and newtons; ``u`` is the command the damper receives, after faults).
-    """
-    rows = []
-    for case, sub in df.groupby("case", observed=True, sort=False):
-        for i, fl in enumerate(floors, start=1):
-            row = {"case": case, "floor": i, "instance": fl}
-            row["max_abs_x"] = float(np.nanmax(np.abs(sub[f"{fl}.x"])))
-            row["max_abs_drift"] = float(np.nanmax(np.abs(sub[f"{fl}.drift"])))
-            f = sub[f"{fl}.f"] if f"{fl}.f" in sub else pd.Series([np.nan])
-            row["f_min"], row["f_max"] = float(np.nanmin(f)), float(np.nanmax(f))
-            u = sub[f"{fl}.u"] if f"{fl}.u" in sub else pd.Series([0.0])
-            row["u_min"], row["u_max"] = float(np.nanmin(u)), float(np.nanmax(u))
-            if sliding and fl in sliding and f"{sliding[fl][0]}.sigma" in sub:
-                ctrl, beta = sliding[fl]
-                sig = np.abs(sub[f"{ctrl}.sigma"].to_numpy())
-                acted = bool(np.any(sub[f"{ctrl}.u_ism"].to_numpy() != 0)) if f"{ctrl}.u_ism" in sub else True
-                row["sliding_held"] = float(np.mean(sig <= beta)) if acted else float("nan")
-            rows.append(row)
-    return pd.DataFrame(rows)
+    return impl(df, floors, sliding, meta)

@@ -16,6 +16,7 @@ _MODULES = (
     "decosim.design.dynamic_output",
     "decosim.design.fault_observer",
     "decosim.design.coordinator",
+    "decosim.design.printed",
 )
 
 

@@ -1,0 +1,73 @@
+"""The building family: N-storey shear buildings with MR dampers (thesis chapter 3).
+
+- :mod:`.generator`: system tables (``decosim new building``), storey profiles, fault cases;
+- :mod:`.metrics`: structural criteria per case and storey, benchmark J criteria;
+- :mod:`.figures`: time histories, envelopes, hysteresis, sliding variable;
+- :mod:`.tables`: the printed summary (Table 3-1's layout).
+
+Importing the package registers the family ``"building"`` with
+:func:`decosim.family.register_family`; systems say ``meta.family = "building"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from decosim.families.building.generator import (
+    GEOMETRIES,
+    SCENARIO_2732,
+    THESIS_CASES,
+    StoreyTable,
+    building_system,
+    building_toml,
+    fault_cases,
+    floor_names,
+    rayleigh_coefficients,
+    storey_profile,
+)
+from decosim.family import register_family
+
+__all__ = [
+    "GEOMETRIES",
+    "SCENARIO_2732",
+    "THESIS_CASES",
+    "BuildingFamily",
+    "StoreyTable",
+    "building_system",
+    "building_toml",
+    "fault_cases",
+    "floor_names",
+    "rayleigh_coefficients",
+    "storey_profile",
+]
+
+
+class BuildingFamily:
+    """The :class:`decosim.family.Family` of buildings."""
+
+    name = "building"
+
+    def metrics(self, run: Any) -> Any:
+        """Per case and storey criteria (:func:`.metrics.compute_metrics`)."""
+        from decosim.families.building.metrics import compute_metrics
+
+        return compute_metrics(run)
+
+    def figures(
+        self, run: Any, metrics: Any, out: Path, progress: Callable[[str], None] | None = None
+    ) -> list[Path]:
+        """Write the figures (:func:`.figures.draw_figures`)."""
+        from decosim.families.building.figures import draw_figures
+
+        return draw_figures(run, metrics, Path(out), progress)
+
+    def table(self, metrics: Any) -> str:
+        """Cases side by side, Table 3-1's layout, the J criteria (:func:`.tables.metrics_table`)."""
+        from decosim.families.building.tables import metrics_table
+
+        return metrics_table(metrics)
+
+
+register_family("building", BuildingFamily)

@@ -1,0 +1,609 @@
+"""N-storey shear buildings with MR dampers (thesis section 3.4) as system tables.
+
+:func:`building_system` writes the system table of an N-floor building made of
+the one-storey ``Floor`` FMU (``modelica/Floor.mo``): each floor gets the
+displacement and velocity of the floors below and above, the damper force of
+the floor above and the ground acceleration, and (optionally) an ISMC
+controller that sees only its own floor's ``x`` and ``v``. :func:`building_toml`
+renders it as a commented TOML file (``decosim new building --floors 20``).
+
+Two damper geometries (``Floor.damper_geometry``):
+
+``"drift"`` (default, 1)
+    A physical storey damper: the damper of storey i acts on the inter-storey
+    drift ``x_i - x_{i-1}`` and its rate, pushing floor i and (reaction) floor
+    i-1 apart. This is what a generated building uses.
+``"thesis"`` (0)
+    Reading R3.10 of the thesis's Eqs. 3-77/3-80: the damper force depends on
+    floor i's displacement and velocity relative to the ground, with its
+    reaction on the floor below. The chapter 3 examples keep it; generalised to
+    N floors it acts like a spring to the ground and the passive damper makes
+    the drift worse from N = 10 on.
+
+Storey properties come from a profile (:func:`storey_profile`): ``"uniform"``
+(every storey as the thesis's floor 1: 6000 kg, 1.6 MN/m, 7.2 kN s/m),
+``"tapered"`` (stiffness and damping falling linearly to ``taper`` times the
+base value at the top), ``"thesis"`` (the section 3.4 pattern k = 1.6/1.8/1.6
+MN/m, c = 7.2/5.16/7.2 kN s/m, repeated for N > 3), or a CSV table with one row
+per storey. Rayleigh damping (``rayleigh=zeta``) replaces the storey damping by
+``C = a0 M + a1 K`` with ``zeta`` in two modes.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from decosim.errors import ConfigError
+
+__all__ = [
+    "GEOMETRIES",
+    "SCENARIO_2732",
+    "THESIS_CASES",
+    "StoreyTable",
+    "building_system",
+    "building_toml",
+    "fault_cases",
+    "floor_names",
+    "rayleigh_coefficients",
+    "storey_profile",
+]
+
+_K = (1.6e6, 1.8e6, 1.6e6)
+_C = (7.2e3, 5.16e3, 7.2e3)
+_M = 6000.0
+#: Default storey height [m] (the thesis gives none; a usual storey).
+STOREY_HEIGHT = 3.0
+
+#: damper geometry name -> Floor.damper_geometry value
+GEOMETRIES = {"thesis": 0, "drift": 1}
+
+#: Section 2.7.3.2's actuator scenario on floor 1 (Fig. 2-19): normal 0-5 s, stuck 5-10 s,
+#: uniform noise in [0, 8000] replacing the command 10-12 s, normal 12-18 s, failure after 18 s.
+SCENARIO_2732: tuple[dict[str, Any], ...] = (
+    {"target": "floor1.u", "kind": "stuck", "start": 5.0, "stop": 10.0},
+    {
+        "target": "floor1.u",
+        "kind": "noise",
+        "start": 10.0,
+        "stop": 12.0,
+        "low": 0.0,
+        "high": 8000.0,
+        "seed": 1,
+    },
+    {"target": "floor1.u", "kind": "step", "K": 1.0, "start": 18.0},
+)
+
+#: The cases of section 3.4.1/3.4.2 for the 3-floor building:
+#: (name, damper mode, controllers on, faulty floors, K). :func:`fault_cases` gives them for any N.
+THESIS_CASES: tuple[tuple[str, int, bool, tuple[int, ...], float], ...] = (
+    ("no damper", 0, False, (), 0.0),
+    ("passive", 1, False, (), 0.0),
+    ("semi-active", 2, True, (), 0.0),
+    ("70% fault floor 1", 2, True, (1,), 0.7),
+    ("100% failure floor 1", 2, True, (1,), 1.0),
+    ("70% fault floors 1-2", 2, True, (1, 2), 0.7),
+    ("70% fault all floors", 2, True, (1, 2, 3), 0.7),
+)
+
+
+def floor_names(n: int) -> list[str]:
+    """``floor1 … floorN``."""
+    return [f"floor{i}" for i in range(1, n + 1)]
+
+
+def fault_cases(n: int) -> list[tuple[str, int, bool, tuple[int, ...], float]]:
+    """The section 3.4.1/3.4.2 cases for an n-floor building, named for what they fault.
+
+    No damper, passive, semi-active, then 70 % fault of floor 1, 100 % failure
+    of floor 1, 70 % fault of the lower third (at least floors 1-2: for n = 3
+    this is the thesis's "floors 1-2"; left out when it is every floor) and
+    70 % fault of all n floors (left out for n = 1, where it is floor 1).
+
+    Returns
+    -------
+    list of (name, damper mode, controllers on, faulty floors, K)
+    """
+    if n < 1:
+        raise ConfigError(f"building: floors must be >= 1, got {n}")
+    cases: list[tuple[str, int, bool, tuple[int, ...], float]] = list(THESIS_CASES[:5])
+    lower = min(n, max(2, math.ceil(n / 3)))
+    if lower < n:
+        cases.append((f"70% fault floors 1-{lower}", 2, True, tuple(range(1, lower + 1)), 0.7))
+    if n > 1:
+        cases.append(("70% fault all floors", 2, True, tuple(range(1, n + 1)), 0.7))
+    return cases
+
+
+@dataclass(frozen=True)
+class StoreyTable:
+    """Properties of every storey, bottom to top (SI units).
+
+    Attributes
+    ----------
+    mass_kg, stiffness_N_per_m, damping_N_s_per_m, height_m : tuple of float
+        Floor mass, stiffness and damping of the storey below the floor, storey height.
+    damping_abs_N_s_per_m : tuple of float
+        Damping against the floor's velocity relative to the ground (the
+        mass-proportional Rayleigh term ``a0 m``; 0 without Rayleigh damping).
+    rayleigh : tuple of float or None
+        ``(a0 [1/s], a1 [s])`` when Rayleigh damping was used.
+    """
+
+    mass_kg: tuple[float, ...]
+    stiffness_N_per_m: tuple[float, ...]
+    damping_N_s_per_m: tuple[float, ...]
+    height_m: tuple[float, ...]
+    damping_abs_N_s_per_m: tuple[float, ...]
+    rayleigh: tuple[float, float] | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of storeys."""
+        return len(self.mass_kg)
+
+
+def _shear_matrices(m: Sequence[float], k: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Mass and stiffness matrices of a shear building (storey i between floors i-1 and i)."""
+    n = len(m)
+    K = np.zeros((n, n))
+    for i in range(n):
+        K[i, i] += k[i]
+        if i + 1 < n:
+            K[i, i] += k[i + 1]
+            K[i, i + 1] -= k[i + 1]
+            K[i + 1, i] -= k[i + 1]
+    return np.diag(np.asarray(m, float)), K
+
+
+def rayleigh_coefficients(
+    mass: Sequence[float], stiffness: Sequence[float], zeta: float, modes: tuple[int, int] = (1, 2)
+) -> tuple[float, float]:
+    r"""``(a0, a1)`` of Rayleigh damping :math:`C = a_0 M + a_1 K` with ratio ``zeta`` in two modes.
+
+    :math:`\zeta_j = a_0 / (2\omega_j) + a_1 \omega_j / 2` for the two modes
+    (1-based; for a 1-storey building the single mode gets ``a1`` only).
+    """
+    M, K = _shear_matrices(mass, stiffness)
+    from scipy.linalg import eigh
+
+    w = np.sqrt(eigh(K, M, eigvals_only=True))
+    if len(w) == 1:
+        return 0.0, 2.0 * zeta / float(w[0])
+    i, j = (min(md, len(w)) - 1 for md in modes)
+    if i == j:
+        raise ConfigError(f"building: rayleigh modes must differ, got {modes}")
+    wi, wj = float(w[i]), float(w[j])
+    a0 = 2.0 * zeta * wi * wj / (wi + wj)
+    a1 = 2.0 * zeta / (wi + wj)
+    return a0, a1
+
+
+def _read_profile_csv(path: Path, n: int | None) -> dict[str, list[float]]:
+    cols = {"mass_kg", "stiffness_N_per_m", "damping_N_s_per_m", "height_m"}
+    try:
+        with path.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the storey table ({exc.strerror})") from exc
+    if not rows:
+        raise ConfigError(f"{path}: empty storey table (header {sorted(cols)} and one row per storey)")
+    header = set(rows[0])
+    need = {"mass_kg", "stiffness_N_per_m"}
+    if not need <= header or not header <= cols:
+        raise ConfigError(
+            f"{path}: storey table columns must be mass_kg, stiffness_N_per_m and optionally "
+            f"damping_N_s_per_m, height_m (one row per storey, bottom first); got {sorted(header)}"
+        )
+    out: dict[str, list[float]] = {c: [] for c in header}
+    for r, row in enumerate(rows, start=2):
+        for c in header:
+            try:
+                v = float(row[c])
+            except (TypeError, ValueError):
+                raise ConfigError(f"{path}: row {r}, column {c!r}: {row[c]!r} is not a number") from None
+            if not v > 0 and not (c == "damping_N_s_per_m" and v == 0):
+                raise ConfigError(f"{path}: row {r}, column {c!r}: expected a positive number, got {v}")
+            out[c].append(v)
+    if n is not None and len(rows) != n:
+        raise ConfigError(f"{path}: {len(rows)} storeys in the table but floors = {n}")
+    return out
+
+
+def storey_profile(
+    n_floors: int | None,
+    profile: str | Path = "uniform",
+    *,
+    mass: float = _M,
+    stiffness: float | Sequence[float] | None = None,
+    damping: float | Sequence[float] | None = None,
+    height: float = STOREY_HEIGHT,
+    taper: float = 0.5,
+    rayleigh: float | None = None,
+    rayleigh_modes: tuple[int, int] = (1, 2),
+) -> StoreyTable:
+    """The storey table of a building.
+
+    Parameters
+    ----------
+    n_floors : int or None
+        Number of storeys (None: as many as the CSV table has).
+    profile : {"uniform", "tapered", "thesis"} or path
+        See the module docstring. A path names a CSV file with the header
+        ``mass_kg, stiffness_N_per_m[, damping_N_s_per_m][, height_m]`` and one
+        row per storey, bottom first.
+    mass, height : float
+        Floor mass [kg] and storey height [m] of the built-in profiles (and the
+        height where the CSV table has none).
+    stiffness, damping : float or sequence, optional
+        Base values [N/m], [N s/m] (uniform/tapered; default 1.6e6 and 7.2e3),
+        or one value per storey (overrides the profile).
+    taper : float
+        Top-to-base ratio of stiffness and damping of the ``"tapered"`` profile.
+    rayleigh : float, optional
+        Damping ratio: replace the storey damping by Rayleigh damping
+        ``C = a0 M + a1 K`` (:func:`rayleigh_coefficients`); the storey dashpots
+        become ``a1 k_i`` and every floor gets ``a0 m_i`` against the ground.
+    rayleigh_modes : (int, int)
+        The two modes (1-based) that get the ratio ``rayleigh``.
+    """
+    if isinstance(profile, Path) or str(profile) not in ("uniform", "tapered", "thesis"):
+        path = Path(profile)
+        tab = _read_profile_csv(path, n_floors)
+        n = len(tab["mass_kg"])
+        m = tab["mass_kg"]
+        k = tab["stiffness_N_per_m"]
+        c = tab.get("damping_N_s_per_m", [0.0] * n)
+        h = tab.get("height_m", [height] * n)
+        if "damping_N_s_per_m" not in tab and rayleigh is None:
+            raise ConfigError(f"{path}: no damping_N_s_per_m column; give it or use rayleigh = <ratio>")
+    else:
+        if n_floors is None or n_floors < 1:
+            raise ConfigError(f"building: floors must be >= 1, got {n_floors}")
+        n = n_floors
+        m = [float(mass)] * n
+        h = [float(height)] * n
+        if profile == "thesis":
+            k = [_K[i % 3] for i in range(n)]
+            c = [_C[i % 3] for i in range(n)]
+        else:
+            k0 = 1.6e6 if stiffness is None or not np.isscalar(stiffness) else float(stiffness)  # type: ignore[arg-type]
+            c0 = 7.2e3 if damping is None or not np.isscalar(damping) else float(damping)  # type: ignore[arg-type]
+            if profile == "tapered":
+                if not 0 < taper <= 1:
+                    raise ConfigError(f"building: taper must be in (0, 1], got {taper}")
+                s = [1.0 - (1.0 - taper) * i / max(1, n - 1) for i in range(n)]
+            else:
+                s = [1.0] * n
+            k = [k0 * f for f in s]
+            c = [c0 * f for f in s]
+    for name, given in (("stiffness", stiffness), ("damping", damping)):
+        if given is not None and not np.isscalar(given):
+            vals = [float(v) for v in given]  # type: ignore[union-attr]
+            if len(vals) != n:
+                raise ConfigError(f"building: {name} needs one value per floor ({n}), got {len(vals)}")
+            if name == "stiffness":
+                k = vals
+            else:
+                c = vals
+    c_abs = [0.0] * n
+    ray = None
+    if rayleigh is not None:
+        if not rayleigh > 0:
+            raise ConfigError(f"building: rayleigh damping ratio must be > 0, got {rayleigh}")
+        a0, a1 = rayleigh_coefficients(m, k, float(rayleigh), rayleigh_modes)
+        c = [a1 * ki for ki in k]
+        c_abs = [a0 * mi for mi in m]
+        ray = (a0, a1)
+    return StoreyTable(
+        tuple(float(v) for v in m),
+        tuple(float(v) for v in k),
+        tuple(float(v) for v in c),
+        tuple(float(v) for v in h),
+        tuple(c_abs),
+        ray,
+    )
+
+
+def building_system(
+    n_floors: int | None = 3,
+    *,
+    geometry: str = "drift",
+    profile: str | Path = "uniform",
+    record: str = "builtin:elcentro-peer-180",
+    scale: float = 1.0,
+    step: float = 1e-3,
+    stop: float = 53.7,
+    controllers: bool = True,
+    design: str = "3-2",
+    stiffness: Sequence[float] | float | None = None,
+    damping: Sequence[float] | float | None = None,
+    mass: float = _M,
+    height: float = STOREY_HEIGHT,
+    taper: float = 0.5,
+    rayleigh: float | None = None,
+    cases: str = "thesis",
+    fault_start: float = 0.0,
+    ismc: str = "thesis",
+    scenario_2732: bool = False,
+    interconnections: str = "unknown",
+    gains: Sequence[Sequence[Sequence[float]]] | None = None,
+    name: str | None = None,
+) -> dict[str, Any]:
+    """The system table (as :func:`decosim.system.parse_system` takes it).
+
+    Parameters
+    ----------
+    n_floors : int or None
+        Number of storeys (>= 1; None with a CSV ``profile``: its row count).
+    geometry : {"drift", "thesis"}
+        What the MR damper acts on (module docstring; reading R3.10). The
+        chapter 3 examples use ``"thesis"``.
+    profile : {"uniform", "tapered", "thesis"} or path
+        Storey properties (:func:`storey_profile`). The chapter 3 examples use ``"thesis"``.
+    record : str
+        Ground motion: ``builtin:<name>`` or a file path.
+    scale : float
+        Record scale factor.
+    step, stop : float
+        Communication step and stop time [s].
+    controllers : bool
+        Add an ISMC + LMI controller per floor.
+    design : str
+        LMI algorithm for the linear part.
+    stiffness, damping : float or sequence of float, optional
+        ``k_i`` [N/m], ``c_i`` [N s/m] of the storey below each floor (a base value
+        or one per floor).
+    mass, height, taper, rayleigh
+        See :func:`storey_profile`.
+    cases : {"thesis", "nominal"}
+        The cases of section 3.4.1/3.4.2 for N floors (:func:`fault_cases`), or
+        one nominal case.
+    fault_start : float
+        Onset of the fault cases [s].
+    interconnections : {"unknown", "known"}
+        ``"known"`` (section 3.3.2): every controller also receives the other
+        floors' ``x``, ``v`` and the command of the controller above, uses the
+        known ``Z_i`` in its sliding surface (Eq. 3-51) and can take the
+        overlapping gains of Algorithm 3-6 (``design="3-6"``, section 3.4.4).
+    gains : sequence of m x n matrices, optional
+        Linear gains ``k_i`` given by hand, one per floor (e.g. the gains printed
+        in section 3.4.1); ``design`` is then not used.
+    scenario_2732 : bool
+        Add the case ``"stuck/noise/failure floor 1"``: the actuator scenario of
+        section 2.7.3.2 (:data:`SCENARIO_2732`) applied to the ISMC loop. With
+        the Eq. 3-78 damper a command stuck at a negative value gives the
+        damper a negative viscous term ``c1 u v`` (about -1e5 N s/m at -2 kN),
+        so the stuck floor is unstable whatever the controllers do; the case is
+        therefore not in the built-in examples.
+    ismc : {"thesis", "bound"}
+        Switching gain of the ISM part. ``"thesis"``: ``mu = 20 N``,
+        ``beta = 0.2`` — the thesis gives beta and a control force of
+        -20 … 20 N (Table 3-1), so mu = 20 N; the switching term then cannot
+        hold the sliding mode against El Centro and the result is close to
+        the passive damper, as in section 3.4.1. ``"bound"``: ``mu`` from
+        Eq. 3-12 with the non-vanishing disturbance (record peak) and an
+        interconnection bound that covers the largest force the damper above
+        can exert (its own ``mu``: a smaller bound, the inertia of the floors
+        above, lets the 70 % fault case diverge once the damper above
+        saturates), for a 70 % fault margin, with ``beta = h mu``
+        (sampled-data boundary layer, see :mod:`decosim.controllers.ismc`).
+        The switching gain then grows by ``safety / (1 - K_max) = 10`` per
+        floor from the top down; for tall buildings give ``mu`` by hand. This
+        holds the sliding mode as long as the MR-damper model stays valid: its
+        effective gain ``h0 + c1 v + k1 x`` (Eq. 3-78) changes sign for
+        ``|x| > 2.9 mm`` or ``|v| > 19 mm/s``, so with the full El Centro record
+        the forces the ISM needs (about 50 kN on floor 1) destabilise the
+        damper; the ``building-moderate`` example uses 10 % of the record.
+
+    Returns
+    -------
+    dict
+        The system table; ``meta`` names the family (``"building"``), the floors,
+        the damper geometry and the storey table (``masses_kg``,
+        ``storey_heights_m``, ``damping_abs_N_s_per_m``) the metrics need.
+    """
+    if geometry not in GEOMETRIES:
+        raise ConfigError(f"building: geometry must be one of {sorted(GEOMETRIES)}, got {geometry!r}")
+    if interconnections not in ("unknown", "known"):
+        raise ConfigError(
+            f"building: interconnections must be 'unknown' or 'known', got {interconnections!r}"
+        )
+    if cases not in ("thesis", "nominal"):
+        raise ConfigError(f"building: cases must be 'thesis' or 'nominal', got {cases!r}")
+    tab = storey_profile(
+        n_floors,
+        profile,
+        mass=mass,
+        stiffness=stiffness,
+        damping=damping,
+        height=height,
+        taper=taper,
+        rayleigh=rayleigh,
+    )
+    n_floors = tab.n
+    if gains is not None and len(gains) != n_floors:
+        raise ConfigError(f"building: gains needs one matrix per floor ({n_floors}), got {len(gains)}")
+    ks, cs = tab.stiffness_N_per_m, tab.damping_N_s_per_m
+    floors = floor_names(n_floors)
+    comps: list[dict[str, Any]] = [{"name": "ground", "type": "record", "record": record, "scale": scale}]
+    conns: list[dict[str, Any]] = []
+    for i, fl in enumerate(floors):
+        params: dict[str, Any] = {"m": tab.mass_kg[i], "k": ks[i], "c": cs[i], "damper_mode": 2}
+        if i + 1 < n_floors:
+            params["k_above"] = ks[i + 1]
+            params["c_above"] = cs[i + 1]
+        if tab.damping_abs_N_s_per_m[i]:
+            params["c_abs"] = tab.damping_abs_N_s_per_m[i]
+        params["damper_geometry"] = GEOMETRIES[geometry]
+        comps.append({"name": fl, "type": "fmu", "fmu": "builtin:Floor", "parameters": params})
+        conns.append({"from": "ground.value", "to": f"{fl}.ag"})
+        if i > 0:
+            for v in ("x", "v"):
+                conns.append({"from": f"{floors[i - 1]}.{v}", "to": f"{fl}.{v}_below"})
+        if i + 1 < n_floors:
+            for v in ("x", "v"):
+                conns.append({"from": f"{floors[i + 1]}.{v}", "to": f"{fl}.{v}_above"})
+            conns.append({"from": f"{floors[i + 1]}.f", "to": f"{fl}.f_above"})
+    ctrls = []
+    mus: dict[int, Any] = {}
+    if controllers and ismc == "bound":
+        from decosim.controllers.ismc import mu_from_bounds
+        from decosim.records import load_record
+
+        pga = load_record(record, scale=scale).peak
+        above = 0.0
+        for i in range(n_floors, 0, -1):
+            m_i = tab.mass_kg[i - 1]
+            bounds = {
+                "beta_z": (above + 30.86) / m_i if i < n_floors else 0.0,
+                "matched_bar": 30.86,
+                "K_max": 0.7,
+                "safety": 3.0,
+            }
+            mus[i] = {"d_bar": "peak:ground", **bounds}
+            above = mu_from_bounds([[0.0], [-1.0 / m_i]], [[0.0], [-1.0]], d_bar=pga, **bounds)[0]
+    elif controllers and ismc != "thesis":
+        raise ConfigError(f"building: ismc must be 'thesis' or 'bound', got {ismc!r}")
+    if controllers:
+        for i, fl in enumerate(floors, start=1):
+            c = f"ctrl{i}"
+            ctrls.append(c)
+            comp: dict[str, Any] = {
+                "name": c,
+                "type": "ismc",
+                "plant": fl,
+                "states": ["x", "v"],
+                "input": "u",
+                "disturbance": ["ag"],
+            }
+            if gains is not None:
+                comp["gains"] = [list(map(float, row)) for row in gains[i - 1]]
+            else:
+                comp["design"] = design
+            comp.update(
+                {
+                    "linearize_parameters": {"alpha0": 0.0},
+                    "mu": mus[i] if ismc == "bound" else 20.0,
+                    "beta": "auto" if ismc == "bound" else 0.2,
+                }
+            )
+            comps.append(comp)
+            conns.append({"from": f"{fl}.x", "to": f"{c}.x"})
+            conns.append({"from": f"{fl}.v", "to": f"{c}.v"})
+            conns.append({"from": f"{c}.u", "to": f"{fl}.u"})
+            if interconnections == "known":
+                comps[-1]["interconnections"] = "known"
+                for j, other in enumerate(floors, start=1):
+                    if j != i:
+                        for v in ("x", "v"):
+                            conns.append({"from": f"{other}.{v}", "to": f"{c}.{other}_{v}"})
+                if i < n_floors:  # the damper above acts on this floor: B_i,i+1 u_i+1 (Eq. 3-82)
+                    conns.append({"from": f"ctrl{i + 1}.u", "to": f"{c}.ctrl{i + 1}_u"})
+    signals = ["ground.value"]
+    for i, fl in enumerate(floors, start=1):
+        signals += [f"{fl}.{v}" for v in ("x", "v", "drift", "f", "shear")]
+        if controllers:
+            signals += [f"{fl}.u", f"ctrl{i}.sigma", f"ctrl{i}.u_lin", f"ctrl{i}.u_ism"]
+    case_list: list[dict[str, Any]] = []
+    if cases == "thesis":
+        for cname, mode, on, faulty, K in fault_cases(n_floors):
+            if on and not controllers:
+                continue
+            case: dict[str, Any] = {
+                "name": cname,
+                "parameters": {fl: {"damper_mode": mode} for fl in floors},
+            }
+            if not on and ctrls:
+                case["disable"] = list(ctrls)
+            if faulty:
+                case["faults"] = [
+                    {"target": f"floor{f}.u", "kind": "step", "K": K, "start": fault_start} for f in faulty
+                ]
+            case_list.append(case)
+        if scenario_2732 and controllers:
+            case_list.append(
+                {
+                    "name": "stuck/noise/failure floor 1",
+                    "parameters": {fl: {"damper_mode": 2} for fl in floors},
+                    "faults": [dict(f) for f in SCENARIO_2732],
+                }
+            )
+    meta: dict[str, Any] = {
+        "family": "building",
+        "kind": "building",
+        "floors": floors,
+        "damper_geometry": geometry,
+        "profile": str(profile),
+        "masses_kg": list(tab.mass_kg),
+        "storey_heights_m": list(tab.height_m),
+    }
+    if any(tab.damping_abs_N_s_per_m):
+        meta["damping_abs_N_s_per_m"] = list(tab.damping_abs_N_s_per_m)
+    if tab.rayleigh is not None:
+        meta["rayleigh_a0_per_s"], meta["rayleigh_a1_s"] = tab.rayleigh
+    if cases == "thesis":
+        meta["uncontrolled_case"] = "no damper"
+    return {
+        "name": name or f"building-{n_floors}",
+        "simulation": {"step": step, "stop": stop, "scheme": "gauss-seidel"},
+        "components": comps,
+        "connections": conns,
+        "cases": case_list,
+        "record": {"signals": signals},
+        "meta": meta,
+    }
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def _key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
+
+
+def building_toml(system: dict[str, Any]) -> str:
+    """Render a system table as a TOML system file with explanatory comments."""
+    geometry = system.get("meta", {}).get("damper_geometry", "drift")
+    out = [
+        f"# decosim system file: {system['name']}",
+        "# Generated by `decosim new building`; run with `decosim run <this file>`.",
+        "# Each floor is one instance of the built-in Floor FMU (modelica/Floor.mo);",
+        "# controllers see only their own floor's x and v (decentralised).",
+        "# damper_geometry = 1: each storey's MR damper acts on the inter-storey drift and its rate;"
+        if geometry == "drift"
+        else "# damper_geometry = 0: thesis reading R3.10 (damper on the motion relative to the ground);",
+        "# units: kg, N/m, N s/m, m, s; metrics.csv names the unit in every column.",
+        "",
+        f"name = {_toml_value(system['name'])}",
+        "",
+        "[simulation]",
+    ]
+    out += [f"{k} = {_toml_value(v)}" for k, v in system["simulation"].items()]
+    for sec in ("components", "connections", "faults", "cases"):
+        for item in system.get(sec, []):
+            out += ["", f"[[{sec}]]"]
+            out += [f"{_key(k)} = {_toml_value(v)}" for k, v in item.items()]
+    if system.get("record"):  # every key of the table (signals, every, precision)
+        out += ["", "[record]"]
+        out += [f"{_key(k)} = {_toml_value(v)}" for k, v in system["record"].items()]
+    out += ["", "[meta]"]
+    out += [f"{_key(k)} = {_toml_value(v)}" for k, v in system.get("meta", {}).items()]
+    return "\n".join(out) + "\n"
