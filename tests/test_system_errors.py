@@ -467,6 +467,7 @@ def test_documented_example_parses_to_its_values() -> None:
     assert (ground.record, ground.scale) == ("builtin:elcentro-peer-180", 1.0)
     assert floor1.parameters == {
         "m": 6000.0, "k": 1600000.0, "c": 7200.0, "damper_mode": 2, "k_above": 1800000.0, "c_above": 5160.0,
+        "damper_geometry": 0,  # the thesis's reading R3.10
     }
     assert isinstance(floor1.parameters["damper_mode"], int)
     assert (ctrl1.plant, ctrl1.states, ctrl1.input) == ("floor1", ("x", "v"), ("u",))
@@ -478,7 +479,7 @@ def test_documented_example_parses_to_its_values() -> None:
     fault = system.cases[3].faults[0]
     assert (fault.target, fault.kind, fault.K) == ("floor1.u", "step", 0.7)
     assert (fault.start, fault.stop) == (0.0, math.inf)  # stop omitted: to the end
-    assert system.record is not None and len(system.record) == 25
+    assert system.record is not None and len(system.record) == 28  # x v drift f shear u per floor + ctrl
     assert (system.record_every, system.record_precision) == (1, "float64")
     assert system.meta["floors"] == ["floor1", "floor2", "floor3"]
 

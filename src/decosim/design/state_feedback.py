@@ -32,6 +32,7 @@ subsystem, in order, with ``gains["k"]`` (m x n, ``u_lin = k @ x``).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -82,7 +83,19 @@ def _design_per_subsystem(
     gam = _gammas(subs, Gamma)
     Ys = _Ys(subs, Y, "zero")
     results = []
+    solved: dict[tuple[bytes, ...], DesignResult] = {}  # identical subsystems: solve once
     for s, (G, T, M), Yi in zip(subs, gam, Ys, strict=True):
+        key = tuple(
+            np.ascontiguousarray(a, float).tobytes() + str(a.shape).encode() for a in (s.A, s.B, G, Yi)
+        )
+        if key in solved:
+            first = solved[key]
+            results.append(
+                dataclasses.replace(
+                    first, subsystem=s.name, solve_time=0.0, info={**first.info, "same_as": first.subsystem}
+                )
+            )
+            continue
         prob = _subsystem_problem(s.n, s.m, G.shape[1], conditioned, margin)
         prob.A.value = s.A
         prob.B.value = s.B
@@ -127,6 +140,7 @@ def _design_per_subsystem(
                 info=info,
             )
         )
+        solved[key] = results[-1]
     return results
 
 
@@ -218,7 +232,9 @@ def alg_3_2(
     (reading R3.5 of thesis-readings.md); the gain is :math:`k_i = N_i \mathcal P_i^{-1}`.
 
     Each subsystem is an independent small LMI; the cvxpy problem is built
-    once per subsystem shape with Parameters and re-solved.
+    once per subsystem shape with Parameters and re-solved, and identical
+    subsystems (same ``A_i``, ``B_i``, ``Gamma_i``, ``Y_i``) are solved once
+    (``info["same_as"]`` names the subsystem whose solution is reused).
 
     Per reading R3.7 the printed gains of section 3.4.1 are not reproducible:
     for the building floors (open-loop stable, ``B`` about 1.667e-4) the

@@ -232,6 +232,7 @@ def _case_metrics(
                 sig = col(f"{ctrl}.sigma")
                 uism = col(f"{ctrl}.u_ism")
                 acted = bool(np.any(uism != 0)) if uism is not None else True
+                acted = acted and sig is not None and not np.all(np.isnan(sig))
                 row["sliding_held_frac"] = (
                     float(np.mean(np.abs(sig) <= beta)) if sig is not None and acted else np.nan
                 )
