@@ -806,8 +806,8 @@ def test_malformed_gains_from_file(tmp_path: Path, floor_fmu: Path) -> None:
 @pytest.mark.parametrize(
     ("field", "value", "fragment"),
     [
-        ("states", ["x", "vel"], "components[3] (ctrl1).states: expected outputs of floor1 (x, v, f, drift, shear), "
-         "got 'vel'"),
+        ("states", ["x", "vel"], "components[3] (ctrl1).states: expected outputs of floor1 "
+         "(x, v, f, drift, shear), got 'vel'"),
         ("input", "uu", "components[3] (ctrl1).input: expected inputs of floor1"),
         ("disturbance", ["ag", "wind"], "components[3] (ctrl1).disturbance: expected inputs of floor1"),
         ("design", "9-9", "components[3] (ctrl1).design: unknown algorithm '9-9'"),
