@@ -209,13 +209,16 @@ def storey(tmp_path_factory) -> Path:
 def _buildings(storey: Path, inputs: str):
     from decosim.building import building_system
 
-    table = building_system(3, stop=4.0, name="swap")
+    table = building_system(3, geometry="thesis", profile="thesis", stop=4.0, name="swap")
     table["simulation"]["inputs"] = inputs
+    # the third-party storey has the thesis's damper only, and no storey-shear output
+    table["record"]["signals"] = [s for s in table["record"]["signals"] if not s.endswith(".shear")]
     table["cases"] = [c for c in table["cases"] if c["name"] in ("passive", "semi-active")]
     ours = parse_system(table)
     swapped = dict(table, components=[dict(c) for c in table["components"]])
     floor2 = next(c for c in swapped["components"] if c["name"] == "floor2")
     floor2.update(fmu=str(storey), ports=STOREY_PORTS)
+    floor2["parameters"] = {k: v for k, v in floor2["parameters"].items() if k != "damper_geometry"}
     return ours, parse_system(swapped)
 
 

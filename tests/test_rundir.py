@@ -165,7 +165,7 @@ def test_finished_run_folder_and_open_run(done: Path, floor_fmu) -> None:
     m = run.metrics
     assert list(m["case"].unique()) == ["no damper", "passive"]
     peak = df[df.case == "passive"]["floor1.drift"].abs().max()
-    assert m[(m.case == "passive") & (m.floor == 1)]["max_abs_drift"].item() == pytest.approx(peak)
+    assert m[(m.case == "passive") & (m.floor == 1)]["peak_drift_m"].item() == pytest.approx(peak)
     assert run.designs == json.loads((done / "gains.json").read_text())
     assert run.meta["floors"] == ["floor1", "floor2", "floor3"] and run.case_names == ("no damper", "passive")
 
@@ -355,7 +355,7 @@ def test_float32_option_halves_the_files_and_keeps_the_metrics(done: Path, tmp_p
     size = {r: sum(c.file.stat().st_size for c in r.cases.values()) for r in (run32, run64)}
     assert size[run32] < 0.7 * size[run64]
     m32, m64 = run32.metrics, run64.metrics
-    rel = np.abs(m32["max_abs_drift"] - m64["max_abs_drift"]) / m64["max_abs_drift"]
+    rel = np.abs(m32["peak_drift_m"] - m64["peak_drift_m"]) / m64["peak_drift_m"]
     assert rel.max() < 1e-6  # float32 rounding of the stored samples only
 
 
