@@ -131,7 +131,9 @@ INPUTS = ["linear", "hold"]
 
 @pytest.fixture(scope="module")
 def building(floor_fmu):
-    system = parse_system(building_system(3, stop=1.0, controllers=False, scale=0.0))
+    system = parse_system(
+        building_system(3, geometry="thesis", profile="thesis", stop=1.0, controllers=False, scale=0.0)
+    )
     asm = assemble(system)
     yield system, asm
     for u in asm.units:
@@ -166,7 +168,9 @@ def test_building_map_reproduces_the_cosimulation(building, scheme, inputs, case
 
 def _building(step: float, scheme: str = "gauss-seidel", stop: float | None = None, controllers: bool = True):
     stop = stop if stop is not None else round(53.7 / step) * step
-    table = building_system(3, step=step, stop=stop, controllers=controllers, ismc="bound")
+    table = building_system(
+        3, geometry="thesis", profile="thesis", step=step, stop=stop, controllers=controllers, ismc="bound"
+    )
     table["simulation"]["scheme"] = scheme
     system = parse_system(table)
     return system, assemble(system)
