@@ -302,6 +302,9 @@ def compute_metrics(run: Any) -> pd.DataFrame | None:
         return None
     out = pd.concat(frames, ignore_index=True)
     out.insert(2, "floor", out["storey"])  # the floor above the storey (compatibility name)
+    # pre-unit names [m] that decosim.campaign summarises (same values)
+    out["max_abs_drift"] = out["peak_drift_m"]
+    out["max_abs_x"] = out["peak_displacement_m"]
     _add_criteria(out, meta, masses)
     return out
 
