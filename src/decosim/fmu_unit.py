@@ -313,6 +313,7 @@ class FmuUnit(Unit):
             inputs=[self.fmu_name(n) for n in inputs],
             outputs=[self.fmu_name(n) for n in outputs],
             parameters=self._to_fmu({**self.parameters, **(parameters or {})}),
+            where=self.where,
         )
         def back(names: Sequence[str]) -> tuple[str, ...]:
             return tuple(role.get(n, n) for n in names)

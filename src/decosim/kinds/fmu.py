@@ -12,9 +12,9 @@ min/max), so a bad value in the last case is found before the first case runs.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 from pydantic import Field
 
@@ -22,7 +22,7 @@ from decosim.errors import ConfigError
 from decosim.fmu_params import check_parameters
 from decosim.kinds._base import BuildContext, ComponentSpec, Kind, ParamTable, VarName
 
-__all__ = ["KIND", "FmuSpec", "build", "check_parameters", "resolve_fmu"]
+__all__ = ["KIND", "FmuSpec", "build", "check_parameters", "linearize_plant", "resolve_fmu"]
 
 
 class FmuSpec(ComponentSpec):
@@ -78,6 +78,52 @@ def build(specs: Sequence[FmuSpec], ctx: BuildContext) -> None:
                     case.parameters[spec.name], f"{case.where or case.name}.parameters.{spec.name}"
                 )
         ctx.units[spec.name] = unit
+
+
+def linearize_plant(
+    where: str,
+    plant_name: str,
+    units: Mapping[str, Any],
+    states: Sequence[str],
+    inputs: Mapping[str, Sequence[str]],
+    parameters: Mapping[str, Any],
+) -> tuple[Any, Any]:
+    """The plant FMU a controller or observer is designed for, and its own linearisation.
+
+    Checks that ``plant_name`` is an fmu component, that ``states`` are its
+    outputs and each field of ``inputs`` (``{"input": [...], "disturbance": [...]}``)
+    names its inputs, and the linearisation ``parameters``; then linearises it
+    (:meth:`~decosim.fmu_unit.FmuUnit.linearize`, port-mapped names) with errors
+    naming ``where``.
+
+    Returns
+    -------
+    (FmuUnit, LinearModel)
+    """
+    from decosim.errors import FmuError
+    from decosim.fmu_unit import FmuUnit
+    from decosim.kinds._base import did_you_mean
+
+    plant = units.get(plant_name)
+    if not isinstance(plant, FmuUnit):
+        raise ConfigError(f"{where}.plant: expected an fmu component, got {plant_name!r}")
+    fields = [("states", states, plant.outputs, "outputs")]
+    fields += [(name, names, plant.inputs, "inputs") for name, names in inputs.items()]
+    for fld, names, ports, what in fields:
+        for n in names:
+            if n not in ports:
+                raise ConfigError(
+                    f"{where}.{fld}: expected {what} of {plant.name} ({', '.join(ports)}), got {n!r}"
+                    + did_you_mean(n, ports)
+                )
+    plant.check_parameters(parameters, f"{where}.linearize_parameters")
+    every_input = [n for names in inputs.values() for n in names]
+    try:
+        lm = plant.linearize(states=states, inputs=every_input, parameters=parameters)
+    except (ConfigError, FmuError) as exc:  # name the system file and the component
+        kind = ConfigError if isinstance(exc, ConfigError) else FmuError
+        raise kind(f"{where}.plant: linearising {plant.name}: {exc}") from exc
+    return plant, lm
 
 
 KIND = Kind("fmu", FmuSpec, build, phase=0)

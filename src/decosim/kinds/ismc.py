@@ -37,7 +37,7 @@ import numpy as np
 from pydantic import AfterValidator, Discriminator, Field, Tag, model_validator
 from pydantic_core import PydanticCustomError
 
-from decosim.errors import ConfigError, FmuError
+from decosim.errors import ConfigError
 from decosim.kinds._base import (
     BuildContext,
     ComponentName,
@@ -273,30 +273,10 @@ class _Nominal:
 
 def _nominal(spec: IsmcSpec, units: Mapping[str, Any]) -> _Nominal:
     """Linearise the controller's own plant FMU: ``(A_i, B_i, E_i)`` (Eq. 3-1)."""
-    from decosim.fmu_unit import FmuUnit
+    from decosim.kinds.fmu import linearize_plant
 
-    w = spec.where
-    plant = units.get(spec.plant)
-    if not isinstance(plant, FmuUnit):
-        raise ConfigError(f"{w}.plant: expected an fmu component, got {spec.plant!r}")
-    for fld, names, ports, what in (
-        ("states", spec.states, plant.outputs, "outputs"),
-        ("input", spec.input, plant.inputs, "inputs"),
-        ("disturbance", spec.disturbance, plant.inputs, "inputs"),
-    ):
-        for n in names:
-            if n not in ports:
-                raise ConfigError(
-                    f"{w}.{fld}: expected {what} of {plant.name} ({', '.join(ports)}), got {n!r}"
-                    + did_you_mean(n, ports)
-                )
-    plant.check_parameters(spec.linearize_parameters, f"{w}.linearize_parameters")
-    inputs = (*spec.input, *spec.disturbance)
-    try:
-        lm = plant.linearize(states=spec.states, inputs=inputs, parameters=spec.linearize_parameters)
-    except (ConfigError, FmuError) as exc:  # name the system file and the controller
-        kind = ConfigError if isinstance(exc, ConfigError) else FmuError
-        raise kind(f"{w}.plant: linearising {plant.name}: {exc}") from exc
+    inputs = {"input": spec.input, "disturbance": spec.disturbance}
+    plant, lm = linearize_plant(spec.where, spec.plant, units, spec.states, inputs, spec.linearize_parameters)
     B = lm.columns(spec.input)
     E = lm.columns(spec.disturbance) if spec.disturbance else None
     record: dict[str, Any] = {"plant": plant.name, "A": lm.A.tolist(), "B": B.tolist()}

@@ -26,7 +26,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field
 
-from decosim.errors import ConfigError, FmuError
+from decosim.errors import ConfigError
 from decosim.kinds._base import (
     BuildContext,
     ComponentName,
@@ -86,31 +86,11 @@ class PmiObserverSpec(ComponentSpec):
 
 
 def _model(spec: PmiObserverSpec, units: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    from decosim.fmu_unit import FmuUnit
-    from decosim.kinds.fmu import check_parameters
-    from decosim.linearize import linearize_fmu
+    from decosim.kinds.fmu import linearize_plant
 
-    w = spec.where
-    plant = units.get(spec.plant)
-    if not isinstance(plant, FmuUnit):
-        raise ConfigError(f"{w}.plant: expected an fmu component, got {spec.plant!r}")
-    for fld, names, ports, what in (
-        ("states", spec.states, plant.outputs, "outputs"),
-        ("input", spec.input, plant.inputs, "inputs"),
-    ):
-        for n in names:
-            if n not in ports:
-                raise ConfigError(
-                    f"{w}.{fld}: expected {what} of {plant.name} ({', '.join(ports)}), got {n!r}"
-                    + did_you_mean(n, ports)
-                )
-    check_parameters(plant.model_description, spec.linearize_parameters, f"{w}.linearize_parameters")
-    params = {**plant.parameters, **spec.linearize_parameters}
-    try:
-        lm = linearize_fmu(plant.path, states=spec.states, inputs=spec.input, parameters=params, where=w)
-    except (ConfigError, FmuError) as exc:
-        kind = ConfigError if isinstance(exc, ConfigError) else FmuError
-        raise kind(f"{w}.plant: linearising {plant.name}: {exc}") from exc
+    _, lm = linearize_plant(
+        spec.where, spec.plant, units, spec.states, {"input": spec.input}, spec.linearize_parameters
+    )
     return np.asarray(lm.A, float), np.asarray(lm.columns(spec.input), float)
 
 
