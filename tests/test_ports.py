@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _runs import run_cases
 from decosim.errors import ConfigError
 from decosim.fmu_unit import FmuUnit
 from decosim.master import Master
@@ -223,22 +224,7 @@ def _buildings(storey: Path, inputs: str):
 
 
 def _run_all(system):
-    from decosim.assembly import assemble
-
-    asm = assemble(system)
-    out = {}
-    with Master(
-        asm.units,
-        system.connections,
-        system.step,
-        system.scheme,
-        system.record,
-        system.inputs,
-        engine="python",
-    ) as m:
-        for case in system.cases:
-            out[case.name] = m.run(system.stop, case, system.faults)
-    return asm, out
+    return run_cases(system)
 
 
 @pytest.mark.slow

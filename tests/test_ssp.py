@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _runs import run_cases
 from decosim.building import building_system
 from decosim.errors import ConfigError
 from decosim.ssp import export_ssp, read_ssp
@@ -25,21 +26,7 @@ def _fmus(table):
 
 
 def _run(system, case):
-    from decosim.assembly import assemble
-    from decosim.master import Master
-
-    asm = assemble(system)
-    c = next(x for x in system.cases if x.name == case)
-    with Master(
-        asm.units,
-        system.connections,
-        system.step,
-        system.scheme,
-        system.record,
-        system.inputs,
-        engine="python",
-    ) as m:
-        return m.run(system.stop, c, system.faults)
+    return run_cases(system, [case])[1][case]
 
 
 @pytest.fixture(scope="module")
