@@ -89,6 +89,7 @@ def bare_run(stop: float, repeat: int) -> tuple[float, float]:
         fmus.append(fmu)
     n_steps = round(stop / STEP)
     ag = load_record(RECORD).at(np.arange(n_steps + 1) * STEP)
+    types = {v.name: v.type for v in md.modelVariables}
     in_names = ["ag", "x_below", "v_below", "x_above", "v_above", "f_above"]
     out_names = ["x", "v", "f", "drift"]
     in_vr = [vr[n] for n in in_names]
@@ -100,8 +101,8 @@ def bare_run(stop: float, repeat: int) -> tuple[float, float]:
             if rep:
                 fmu.reset()
             fmu.setupExperiment(startTime=0.0, stopTime=stop)
-            ints = {k: v for k, v in p.items() if k == "damper_mode"}
-            reals = {k: v for k, v in p.items() if k != "damper_mode"}
+            ints = {k: v for k, v in p.items() if types[k] == "Integer"}
+            reals = {k: v for k, v in p.items() if types[k] != "Integer"}
             fmu.setReal([vr[k] for k in reals], list(reals.values()))
             fmu.setInteger([vr[k] for k in ints], list(ints.values()))
             fmu.enterInitializationMode()
