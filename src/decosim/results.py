@@ -1,8 +1,9 @@
 """Recorded runs as arrays and pandas DataFrames, and the building metrics.
 
 :class:`RunResult` holds one case (``time`` and one column per recorded signal
-``<instance>.<variable>``); :func:`to_frame` stacks cases into the long table
-written as ``results.parquet`` (a ``case`` column). The building metrics live
+``<instance>.<variable>``); :func:`to_frame` stacks cases into one long table
+with a ``case`` column (what ``decosim.open_run(DIR).frame()`` gives for a run
+folder, whose cases are stored one parquet file each). The building metrics live
 in :mod:`decosim.families.building.metrics` (:func:`building_metrics` here forwards).
 """
 
