@@ -22,7 +22,7 @@ from decosim.errors import ConfigError
 from decosim.fmu_params import check_parameters
 from decosim.kinds._base import BuildContext, ComponentSpec, Kind, ParamTable, VarName
 
-__all__ = ["KIND", "FmuSpec", "build", "check_parameters", "linearize_plant", "resolve_fmu"]
+__all__ = ["KIND", "FmuSpec", "build", "check_parameters", "linearize_plant", "plant_problems", "resolve_fmu"]
 
 
 class FmuSpec(ComponentSpec):
@@ -78,6 +78,21 @@ def build(specs: Sequence[FmuSpec], ctx: BuildContext) -> None:
                     case.parameters[spec.name], f"{case.where or case.name}.parameters.{spec.name}"
                 )
         ctx.units[spec.name] = unit
+
+
+def plant_problems(plant_name: str, components: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """``[("plant", why)]`` if ``plant_name`` is not an fmu component of the file, else ``[]``.
+
+    The whole-file check of every kind designed for one plant (ismc, pmi_observer).
+    """
+    from decosim.kinds._base import did_you_mean
+
+    plant = components.get(plant_name)
+    if plant is None:
+        return [("plant", f"no component named {plant_name!r}{did_you_mean(plant_name, components)}")]
+    if not isinstance(plant, FmuSpec):
+        return [("plant", f"expected an fmu component, got {plant_name!r} of type {plant.type!r}")]
+    return []
 
 
 def linearize_plant(

@@ -200,14 +200,10 @@ class IsmcSpec(ComponentSpec):
         return self.design or "3-2"
 
     def cross_check(self, components: Mapping[str, ComponentSpec]) -> Iterable[tuple[str, str]]:
-        from decosim.kinds.fmu import FmuSpec
+        from decosim.kinds.fmu import plant_problems
         from decosim.kinds.record import RecordSpec
 
-        plant = components.get(self.plant)
-        if plant is None:
-            yield "plant", f"no component named {self.plant!r}{did_you_mean(self.plant, components)}"
-        elif not isinstance(plant, FmuSpec):
-            yield "plant", f"expected an fmu component, got {self.plant!r} of type {plant.type!r}"
+        yield from plant_problems(self.plant, components)
         if isinstance(self.mu, MuBounds) and isinstance(self.mu.d_bar, str):
             src = self.mu.d_bar.removeprefix("peak:")
             if not isinstance(components.get(src), RecordSpec):

@@ -36,7 +36,6 @@ from decosim.kinds._base import (
     ParamTable,
     Positive,
     VarNames,
-    did_you_mean,
 )
 
 __all__ = ["KIND", "PmiObserverSpec", "build"]
@@ -76,13 +75,9 @@ class PmiObserverSpec(ComponentSpec):
     n_sub: Annotated[int, Field(ge=1, le=100)] = 1
 
     def cross_check(self, components: Mapping[str, ComponentSpec]) -> Iterable[tuple[str, str]]:
-        from decosim.kinds.fmu import FmuSpec
+        from decosim.kinds.fmu import plant_problems
 
-        plant = components.get(self.plant)
-        if plant is None:
-            yield "plant", f"no component named {self.plant!r}{did_you_mean(self.plant, components)}"
-        elif not isinstance(plant, FmuSpec):
-            yield "plant", f"expected an fmu component, got {self.plant!r} of type {plant.type!r}"
+        yield from plant_problems(self.plant, components)
 
 
 def _model(spec: PmiObserverSpec, units: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
