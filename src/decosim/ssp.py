@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import tomllib
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path, PurePosixPath
@@ -296,12 +295,9 @@ def read_ssp(path: str | Path, controllers: str | Path | None = None) -> dict[st
 
 
 def _join_controllers(table: dict[str, Any], path: Path, sys_connectors: set[str]) -> None:
-    try:
-        extra = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the controllers file ({exc.strerror})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not a valid TOML file ({exc})") from None
+    from decosim.system import read_toml
+
+    extra = read_toml(path, "the controllers file")
     allowed = {"components", "connections", "faults", "cases", "record", "meta", "name", "simulation"}
     unknown = set(extra) - allowed
     if unknown:

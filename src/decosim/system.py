@@ -86,6 +86,7 @@ __all__ = [
     "format_errors",
     "load_system",
     "parse_system",
+    "read_toml",
 ]
 
 COMPONENT_TYPES = tuple(KINDS)
@@ -769,10 +770,19 @@ def load_system(path: str | Path) -> SystemSpec:
     if not isinstance(path, (str, Path)):
         raise ConfigError(f"system file: expected a path (str or Path), got {path!r}")
     path = Path(path)
+    return _parse(read_toml(path, "system file"), path.resolve(), str(path))
+
+
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The table of a TOML file (system, campaign, controllers file), or one :class:`ConfigError`.
+
+    The error names the file and says whether it could not be read, is not
+    UTF-8 text (the first bad byte) or is not valid TOML.
+    """
     try:
         blob = path.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read system file ({exc.strerror or exc})") from exc
+        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror or exc})") from exc
     try:
         text = blob.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -780,7 +790,6 @@ def load_system(path: str | Path) -> SystemSpec:
             f"{path}: not a text file (expected UTF-8 TOML; byte {exc.start} is {blob[exc.start]:#04x})"
         ) from exc
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
-    return _parse(data, path.resolve(), str(path))

@@ -18,7 +18,6 @@ import copy
 import difflib
 import hashlib
 import json
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,12 +117,12 @@ def _base_table(c: CampaignSpec) -> tuple[dict[str, Any], Path | None]:
             f"{_f(c)}: base.system: expected a built-in example ({', '.join(EXAMPLES)}) or a system "
             f"file, got {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
         )
+    from decosim.system import read_toml
+
     try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"{_f(c)}: base.system: cannot read {path} ({exc.strerror})") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{_f(c)}: base.system: {path} is not valid TOML ({exc})") from exc
+        data = read_toml(path, "system file")
+    except ConfigError as exc:
+        raise ConfigError(f"{_f(c)}: base.system: {exc}") from exc
     return data, path.resolve()
 
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import difflib
 import re
-import tomllib
 import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -352,15 +351,7 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     ConfigError
         If the file is missing, is not TOML, or a field is wrong.
     """
+    from decosim.system import read_toml
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read campaign file ({exc.strerror})") from exc
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a text (TOML) file") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
-    return parse_campaign(data, path.resolve())
+    return parse_campaign(read_toml(path, "campaign file"), path.resolve())
