@@ -423,6 +423,8 @@ def _run(
             if error is None and rec.error is not None:  # a write error the master swallowed
                 error = rec.error
             entry = {
+                "engine": getattr(master, "last_engine", None),  # the engine that ran (auto resolved)
+                "engine_note": getattr(master, "last_engine_note", None),
                 "rows": rec.rows if rec.began and rec.error is None else 0,
                 "file": f"cases/{name}" if rec.began and rec.error is None else None,
                 "seconds": _since(t0),

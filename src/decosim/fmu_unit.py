@@ -331,6 +331,32 @@ class FmuUnit(Unit):
         """True if every input and output port is Real (what the native engine runs)."""
         return not self.port_types
 
+    def native_descriptor(self, timing: Any) -> Any:
+        """What the native engine calls (:class:`~decosim.engine.protocol.NativeFmu`), or why not.
+
+        Before the first initialisation the addresses are 0 (the engine only
+        decides then); Integer/Boolean ports, or an FMU without one of the four
+        functions the kernel calls, keep the run in Python.
+        """
+        import ctypes
+
+        from decosim.engine.protocol import NativeFmu
+
+        if not self.real_only:
+            kinds = sorted(set(self.port_types.values()))
+            return f"{' and '.join(kinds)} ports (native: Real signals only)"
+        fmu = self._fmu
+        if fmu is None:
+            return NativeFmu(0, 0, 0, 0, 0, None, None, None)
+        names = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep", "fmi2SetRealInputDerivatives")
+        missing = [fn for fn in names if not hasattr(fmu.dll, fn)]
+        if missing:
+            return f"the FMU does not export {', '.join(missing)}"
+        addr = [ctypes.cast(getattr(fmu.dll, fn), ctypes.c_void_p).value or 0 for fn in names]
+        return NativeFmu(
+            int(fmu.component or 0), *addr, self._in_vr, self._out_vr, self._der_order  # type: ignore[arg-type]
+        )
+
     # -- configuration -------------------------------------------------------------
     def set_parameters(self, values: Mapping[str, Any], where: str | None = None) -> None:
         """Check and store start values; they are applied at the next :meth:`initialize`.

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import fnmatch
 import inspect
+import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -86,6 +87,8 @@ __all__ = [
     "block_rows",
     "run_python",
 ]
+
+_log = logging.getLogger(__name__)
 
 #: ``hook(steps_done, steps_total)``, called at every record block boundary (~200 times per run).
 ProgressHook = Callable[[int, int], None]
@@ -363,6 +366,10 @@ class Master:
         if engine not in ("auto", "python", "native"):
             raise ConfigError(f"engine must be 'auto', 'python' or 'native', got {engine!r}")
         self.engine = engine
+        #: The engine that ran (or runs) the last case ("python" or "native"), and
+        #: why ``engine="auto"`` chose Python (None when it did not).
+        self.last_engine: str | None = None
+        self.last_engine_note: str | None = None
         # check the full wiring once, with every unit enabled
         self.graph = build_graph(self.units, self.connections)
         self.record = None if record is None else tuple(record)
@@ -654,14 +661,19 @@ class Master:
         own = recorder is None
         rec: Recorder = MemoryRecorder() if recorder is None else recorder
         executor: Callable[..., None] = run_python
+        self.last_engine, self.last_engine_note = "python", None
         if self.engine != "python":  # the same loop in C when every unit and fault has a native form
             from decosim.engine import native
 
             why = native.unsupported(plan)
             if why is None:
                 executor = native.run
+                self.last_engine = "native"
             elif self.engine == "native":
                 raise ConfigError(f"engine 'native' cannot run case {plan.case.name!r}: {why}")
+            else:
+                self.last_engine_note = f"engine 'auto' runs case {plan.case.name!r} in Python: {why}"
+                _log.info(self.last_engine_note)
         try:
             executor(plan=plan, recorder=rec, progress=progress, stop_requested=stop_requested)
         except SimulationError as exc:

@@ -18,11 +18,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from decosim.errors import RecordError
 from decosim.units import PythonUnit
+
+if TYPE_CHECKING:
+    from decosim.engine.protocol import NativeTiming
 
 __all__ = [
     "BUILTIN_RECORDS",
@@ -339,6 +343,30 @@ class RecordUnit(PythonUnit):
         self._grid = self.record.at(t0 + np.arange(n + 2) * self.step)
         self._k = 0
         super().initialize(t0, t_stop)
+
+    def native_descriptor(self, timing: NativeTiming) -> Any:
+        """The grid values the native engine reads (a :class:`~decosim.engine.protocol.NativeTable`).
+
+        Returns why not (a string) when the record cannot tabulate the run's grid.
+
+        The record's grid (step ``self.step``) must contain the master's grid:
+        every ``h / step``-th value, ``n_steps + 1`` of them.
+        """
+        from decosim.engine.protocol import NativeTable
+
+        inc = max(1, round(timing.step / self.step))
+        n = round((timing.stop - timing.t0) / self.step)
+        if timing.n_steps * inc > n + 1:
+            return f"record step {self.step} does not tabulate the grid of step {timing.step}"
+        grid = getattr(self, "_grid", None)
+        values = np.zeros(0) if grid is None else grid[::inc][: timing.n_steps + 1]
+
+        def finish(steps: int) -> None:
+            self._k = steps * inc
+            self.t = timing.t0 + steps * timing.step
+            self._dirty = True
+
+        return NativeTable(values, finish)
 
     def output(self, t: float, u: np.ndarray) -> np.ndarray:
         """The tabulated value at the current grid index."""

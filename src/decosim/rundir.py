@@ -11,10 +11,12 @@ A run folder holds::
 **run.json** is written when the run claims the folder, before any design or
 step, with ``status = "running"``, the process id (and its start time), host
 name, command line, decosim version, the system's name and digest (SHA-256 of a
-canonical JSON of the system spec, :func:`system_digest`) and the engine. It is
-rewritten when each case starts and ends (per case: ``pending``, ``running``,
-``completed``, ``failed`` or ``interrupted``, with rows, seconds, file and
-error) and ends as ``completed``, ``failed`` (with the error) or
+canonical JSON of the system spec, :func:`system_digest`) and the engine asked
+for (``engine``: ``auto``, ``python`` or ``native``). It is rewritten when each
+case starts and ends (per case: ``pending``, ``running``, ``completed``,
+``failed`` or ``interrupted``, with rows, seconds, file, error, the engine that
+ran it (``engine``: ``python`` or ``native``) and, when ``auto`` chose Python,
+why (``engine_note``)) and ends as ``completed``, ``failed`` (with the error) or
 ``interrupted`` (SIGINT / SIGTERM: the current case ends at the next block of
 rows, which are kept). A folder whose run.json says ``running`` for a process
 that no longer exists on this host (SIGKILL, power loss) is reported as

@@ -333,6 +333,22 @@ class SymbolicUnit(PythonUnit):
         self._ueval()
         self.xc[:] = self._xn
 
+    def native_descriptor(self, timing: Any) -> Any:
+        """The law and this unit's own buffers, for the native engine.
+
+        Returns a :class:`~decosim.engine.protocol.NativeLaw`: the kernel runs the
+        law's generated C on ``self.xc`` and ``self.u`` in place (they are the
+        arrays the CasADi buffers of the Python evaluation are bound to, never
+        reallocated), and ``finish`` sets the unit's time afterwards.
+        """
+        from decosim.engine.protocol import NativeLaw
+
+        return NativeLaw(self.law, self.xc, self.u, self._native_finish)
+
+    def _native_finish(self, t: float) -> None:
+        self.t = t
+        self._dirty = True
+
     def state(self) -> dict[str, float]:
         """The discrete state by name (for inspection and tests)."""
         return dict(zip(self.law.states, self.xc.tolist(), strict=True))

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -200,6 +201,8 @@ class IsmcController(PythonUnit):
             )
         self.params = params
         self.inputs = (*states, *extra)
+        self._extra_ft = tuple(extra_feedthrough)
+        self._native_law = None  # its SymbolicLaw, built on first native use
         sfx = [""] if m == 1 else [str(i + 1) for i in range(m)]
         self.outputs = tuple(f"{base}{s}" for base in ("u", "sigma", "u_lin", "u_ism") for s in sfx)
         # outputs depend on the states (own, and others' through overlapping gains);
@@ -245,6 +248,42 @@ class IsmcController(PythonUnit):
         mu = p.mu0 + (p.mu_x * float(np.linalg.norm(u[: self._n])) if p.mu_x else 0.0)
         u_ism = -mu * sigma / (float(np.linalg.norm(sigma)) + p.beta)
         return np.concatenate([u_lin + u_ism, sigma, u_lin, u_ism])
+
+    def native_descriptor(self, timing: Any) -> Any:
+        """This controller as :func:`~decosim.controllers.laws.ismc_law` for the native engine.
+
+        The kernel runs the law's generated C (no hand-written ISMC: issue 7);
+        the law repeats this class's operations in the same order, so for
+        ``m = 1`` the two engines agree bit for bit (tests/test_symbolic_units.py,
+        tests/test_engine.py). The law's state is ``[G x(t0), integral, started]``;
+        ``finish`` maps it back onto this controller after the run.
+        """
+        from decosim.engine.protocol import NativeLaw
+
+        law = self._native_law
+        if law is None:
+            from decosim.controllers.laws import ismc_law
+
+            try:
+                law = ismc_law(self.params, self.inputs[: self._n], self.inputs[self._n :], self._extra_ft)
+            except ConfigError as exc:
+                return f"no symbolic form: {exc}"
+            self._native_law = law
+        state = np.array(law.x0, dtype=float)
+        m = self._m
+
+        def finish(t: float) -> None:
+            started = state[2 * m] > 0.5
+            if self._scalar:
+                self._gx0 = float(state[0]) if started else None
+                self._i1 = float(state[1])
+            else:
+                self._gx0 = state[:m].copy() if started else None
+                self._integral = state[m : 2 * m].copy()
+            self.t = t
+            self._dirty = True
+
+        return NativeLaw(law, state, self.u, finish)
 
     def update(self, t: float, h: float, u: np.ndarray) -> None:
         """Advance ``G ∫ (A x + B u_lin)`` over the step (rectangle rule)."""

@@ -2,10 +2,10 @@
 
 The Python loop in :mod:`decosim.master` is the reference. :mod:`decosim.engine.native`
 runs the same algorithm in a compiled C kernel (``kernel.c``, built with the
-system C compiler on first use) when every enabled unit and fault of a run has
-a native form: FMI 2.0 FMUs (:class:`~decosim.fmu_unit.FmuUnit`), records
-(:class:`~decosim.records.RecordUnit`), single-input ISMC controllers
-(:class:`~decosim.controllers.ismc.IsmcController`) and step/stuck/noise faults.
+system C compiler on first use) when every enabled unit of a run has a native
+descriptor (:mod:`decosim.engine.protocol`: FMI 2.0 FMUs, records, and every
+:class:`~decosim.symbolic.SymbolicUnit` and ISMC controller through the C
+generated from its law) and every fault is a step, stuck or noise fault.
 """
 
 from __future__ import annotations

@@ -1,14 +1,17 @@
-/* decosim native engine: the inner loop of decosim.master.Master.run in C.
+/* decosim native engine: the inner loop of decosim.master.run_python in C.
  *
  * The plan (units, visits, faults, buffers) is built by decosim/engine/native.py
  * and mirrors the Python engine step for step: the same FMI calls in the same
  * order with the same values, and the same floating-point operations in the
- * same order for gathers (factor, offset, faults), slopes and the ISMC
- * controller. Compile with -ffp-contract=off so no multiply-add is fused.
+ * same order for gathers (factor, offset, faults) and slopes. Controllers and
+ * observers are symbolic laws: the kernel calls the C that CasADi generated
+ * from the law's own output/update Functions (compiled separately, passed as
+ * function pointers), so no unit's semantics is written here. Compile with
+ * -ffp-contract=off so no multiply-add is fused.
  *
  * The kernel runs in chunks of communication steps (decosim_run); every state
- * it needs across chunks lives in the plan (buffers, record indices, ISMC
- * integrals, stuck values).
+ * it needs across chunks lives in the plan (buffers, record indices, law
+ * states and times, stuck values).
  */
 #include <math.h>
 #include <stddef.h>
@@ -17,9 +20,13 @@
 
 #include "fmi2FunctionTypes.h"
 
-enum { KIND_FMU = 0, KIND_RECORD = 1, KIND_ISMC = 2 };
+enum { KIND_FMU = 0, KIND_RECORD = 1, KIND_LAW = 2 };
 enum { FAULT_STEP = 0, FAULT_STUCK = 1, FAULT_NOISE = 2 };
-enum { ERR_NONE = 0, ERR_SETREAL = 1, ERR_GETREAL = 2, ERR_DOSTEP = 3, ERR_SETDER = 4, ERR_NONFINITE = 5 };
+enum { ERR_NONE = 0, ERR_SETREAL = 1, ERR_GETREAL = 2, ERR_DOSTEP = 3, ERR_SETDER = 4, ERR_NONFINITE = 5, ERR_LAW = 6 };
+
+/* CasADi's generated entry point: int f(const casadi_real** arg, casadi_real** res,
+ * casadi_int* iw, casadi_real* w, int mem), casadi_real = double, casadi_int = long long. */
+typedef int (*law_fn_t)(const double **arg, double **res, long long *iw, double *w, int mem);
 
 typedef struct {
     int32_t kind;
@@ -45,14 +52,19 @@ typedef struct {
     /* record: table[j] = value after j steps */
     const double *table;
     int64_t rec_k;
-    /* ISMC (m = 1) */
-    int32_t n_x;
+    /* symbolic law: y = output(t, xc, x, p), xc <- update(t, h, xc, x, p) */
+    int32_t n_xc;
     const int64_t *pos; /* in_n positions of the bound inputs in x */
-    double *x;          /* n_x */
-    const double *k1, *g1, *m1;
-    double mu0, mu_x, beta;
-    int32_t latched;
-    double gx0, i1;
+    double *x;          /* the law's input vector (the unit's own buffer) */
+    double *xc;         /* the law's state (the unit's own buffer), n_xc */
+    double *xn;         /* n_xc scratch: the next state */
+    const double *lp;   /* the law's parameters */
+    law_fn_t out_fn, upd_fn;
+    const double **arg; /* CasADi work vectors, sized for both functions */
+    double **res;
+    long long *iw;
+    double *w;
+    double ut; /* the unit's time: t0, then t + h after each step from t */
 } unit_t;
 
 typedef struct {
@@ -146,7 +158,7 @@ static int set_inputs(plan_t *p, int32_t idx)
             fmi2Status st = u->set_real(u->comp, u->in_vr, (size_t)u->in_n, p->buf + u->in_start);
             if (st > fmi2Warning) FAIL(ERR_SETREAL, idx, st);
         }
-    } else if (u->kind == KIND_ISMC) {
+    } else if (u->kind == KIND_LAW) {
         for (int32_t i = 0; i < u->in_n; i++) u->x[u->pos[i]] = p->buf[u->in_start + i];
     }
     return 0;
@@ -166,13 +178,6 @@ static int set_slopes(plan_t *p, int32_t idx, int64_t k)
     fmi2Status st = u->set_der(u->comp, u->in_vr, (size_t)u->in_n, u->der_order, u->der);
     if (st > fmi2Warning) FAIL(ERR_SETDER, idx, st);
     return 0;
-}
-
-static double dot(const double *a, const double *x, int32_t n)
-{
-    double s = 0.0;
-    for (int32_t i = 0; i < n; i++) s += a[i] * x[i];
-    return s;
 }
 
 static int outputs_finite(plan_t *p, int32_t idx, int64_t step)
@@ -200,18 +205,13 @@ static int get_outputs(plan_t *p, int32_t idx)
         if (st > fmi2Warning) FAIL(ERR_GETREAL, idx, st);
     } else if (u->kind == KIND_RECORD) {
         y[0] = u->table[u->rec_k];
-    } else {
-        const double *x = u->x;
-        double u_lin = dot(u->k1, x, u->n_x);
-        double gx = dot(u->g1, x, u->n_x);
-        double sigma = u->latched ? (gx - u->gx0) - u->i1 : 0.0;
-        double mu = u->mu0;
-        if (u->mu_x != 0.0) mu += u->mu_x * sqrt(dot(x, x, u->n_x));
-        double u_ism = -mu * sigma / (fabs(sigma) + u->beta);
-        y[0] = u_lin + u_ism;
-        y[1] = sigma;
-        y[2] = u_lin;
-        y[3] = u_ism;
+    } else { /* law: the outputs go straight into the value buffer */
+        u->arg[0] = &u->ut;
+        u->arg[1] = u->xc;
+        u->arg[2] = u->x;
+        u->arg[3] = u->lp;
+        u->res[0] = y;
+        if (u->out_fn(u->arg, u->res, u->iw, u->w, 0)) FAIL(ERR_LAW, idx, 0);
     }
     return 0;
 }
@@ -224,12 +224,17 @@ static int do_step(plan_t *p, int32_t idx, double t)
         if (st > fmi2Warning) FAIL(ERR_DOSTEP, idx, st);
     } else if (u->kind == KIND_RECORD) {
         u->rec_k += 1;
-    } else {
-        if (!u->latched) {
-            u->gx0 = dot(u->g1, u->x, u->n_x);
-            u->latched = 1;
-        }
-        u->i1 += p->h * dot(u->m1, u->x, u->n_x);
+    } else { /* law */
+        double tt = t, hh = p->h;
+        u->arg[0] = &tt;
+        u->arg[1] = &hh;
+        u->arg[2] = u->xc;
+        u->arg[3] = u->x;
+        u->arg[4] = u->lp;
+        u->res[0] = u->xn;
+        if (u->upd_fn(u->arg, u->res, u->iw, u->w, 0)) FAIL(ERR_LAW, idx, 0);
+        memcpy(u->xc, u->xn, (size_t)u->n_xc * sizeof(double));
+        u->ut = t + p->h;
     }
     return 0;
 }

@@ -9,16 +9,31 @@ the kernel once per record block (about 0.5 % of the run), so the recorder,
 the progress hook, ``stop_requested`` and Ctrl-C are served at the same
 points as in Python. The kernel makes the same FMI calls in the same order
 with the same values as the Python loop, the same floating-point operations
-for gathers, slopes and the ISMC controller, and the same non-finite checks
-(after every ``get_outputs``), so both engines give identical results and errors.
+for gathers and slopes, and the same non-finite checks (after every
+``get_outputs``), so both engines give identical results and errors.
+
+Units are known only through their public descriptors
+(:mod:`decosim.engine.protocol`): this module names no unit class and reads no
+private attribute. Controllers and observers are
+:class:`~decosim.symbolic.SymbolicLaw` s (``NativeLaw``): the kernel calls the
+C that CasADi generates from the law's own output/update Functions
+(:func:`law_library`) through function pointers, on the unit's own state and
+input buffers, at the points where the Python executor calls ``get_outputs``
+and ``do_step``: no controller semantics is written in C by hand (the
+chapter-3 ISMC runs as :func:`~decosim.controllers.laws.ismc_law`, bit for bit
+equal to :class:`~decosim.controllers.ismc.IsmcController` for one input).
+Nothing is allocated per step and no Python runs inside a record block.
 
 Noise faults draw their values per block from the manipulator's random
 stream, and fault windows are evaluated in C from the same ``t0 + k*h``, so
 nothing of size ``n_steps`` is allocated: memory does not grow with the run.
 
-The kernel (``kernel.c``) is compiled on first use with ``$CC`` (default
-``gcc``) ``-O2 -shared -fPIC -ffp-contract=off`` into
-``<decosim cache>/engine/kernel-<hash>.so`` (atomic rename under a file lock).
+The kernel (``kernel.c``) and each law's generated C are compiled on first use
+with ``$CC`` (default ``gcc``) ``-O2 -shared -fPIC -std=c99 -ffp-contract=off``
+into ``<decosim cache>/engine/kernel-<hash>.so`` and ``law-<hash>.so`` (the hash
+of the source, compiler and flags; atomic rename under a file lock). A law's
+gains are parameters of its C, so every design of one law structure shares one
+build.
 """
 
 from __future__ import annotations
@@ -31,13 +46,15 @@ import shlex
 import subprocess
 import tempfile
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from decosim._filelock import locked
-from decosim.errors import FmuError
+from decosim.engine.protocol import NativeFmu, NativeLaw, NativeTable, NativeTiming
+from decosim.errors import ConfigError, FmuError, SimulationError
 from decosim.master import (
     BlockWriter,
     RunPlan,
@@ -51,12 +68,14 @@ from decosim.master import (
 from decosim.recording import Recorder
 from decosim.system import FaultSpec
 
-__all__ = ["kernel_path", "run", "unsupported"]
+__all__ = ["LawLibrary", "kernel_path", "law_library", "run", "unsupported"]
 
-_KIND_FMU, _KIND_RECORD, _KIND_ISMC = 0, 1, 2
+Descriptor = NativeFmu | NativeTable | NativeLaw
+
+_KIND_FMU, _KIND_RECORD, _KIND_LAW = 0, 1, 2
 _FAULT_KINDS = {"step": 0, "stuck": 1, "noise": 2}
 _ERR_FUNCS = {1: "fmi2SetReal", 2: "fmi2GetReal", 3: "fmi2DoStep", 4: "fmi2SetRealInputDerivatives"}
-_ERR_NONFINITE = 5
+_ERR_NONFINITE, _ERR_LAW = 5, 6
 _CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off")
 
 _p = ct.c_void_p
@@ -92,18 +111,19 @@ class _Unit(ct.Structure):
         ("der_order", _p),
         ("table", _p),
         ("rec_k", _i64),
-        ("n_x", _i32),
+        ("n_xc", _i32),
         ("pos", _p),
         ("x", _p),
-        ("k1", _p),
-        ("g1", _p),
-        ("m1", _p),
-        ("mu0", _f64),
-        ("mu_x", _f64),
-        ("beta", _f64),
-        ("latched", _i32),
-        ("gx0", _f64),
-        ("i1", _f64),
+        ("xc", _p),
+        ("xn", _p),
+        ("lp", _p),
+        ("out_fn", _p),
+        ("upd_fn", _p),
+        ("arg", _p),
+        ("res", _p),
+        ("iw", _p),
+        ("w", _p),
+        ("ut", _f64),
     ]
 
 
@@ -159,6 +179,55 @@ class _Plan(ct.Structure):
     ]
 
 
+# --------------------------------------------------------------------------- compiling
+def _cache() -> Path:
+    from decosim.fmus.build import cache_dir
+
+    d = cache_dir().parent / "engine"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _compile_cached(stem: str, source: Path, digest: Any, extra: Sequence[str] = ()) -> Path:
+    """``<cache>/engine/<stem>-<hash>.so`` from ``source``, built once (atomic rename under a lock).
+
+    ``digest`` is a :mod:`hashlib` object already fed with everything but the
+    compiler and flags, which are added here.
+
+    Raises
+    ------
+    RuntimeError
+        If the compiler cannot be run or fails (with the tail of its output).
+    """
+    cc = os.environ.get("CC", "gcc")
+    digest.update(" ".join((cc, *_CFLAGS, *extra)).encode())
+    cache = _cache()
+    target = cache / f"{stem}-{digest.hexdigest()[:16]}.so"
+    if target.is_file():
+        return target
+    with locked(cache / f".{stem}.lock"):
+        if target.is_file():
+            return target  # another process built it while we waited
+        fd, tmp = tempfile.mkstemp(prefix=f".{stem}-", suffix=".so.part", dir=cache)
+        os.close(fd)
+        try:
+            cmd = [*shlex.split(cc), *_CFLAGS, *extra, str(source), "-o", tmp, "-lm"]
+            try:
+                proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            except OSError as exc:
+                raise RuntimeError(f"cannot run the C compiler {cc!r}: {exc}") from exc
+            if proc.returncode != 0:
+                tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-20:])
+                raise RuntimeError(
+                    f"the C compiler {cc!r} failed on {source} (exit {proc.returncode}):\n{tail}"
+                )
+            os.replace(tmp, target)
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+    return target
+
+
 # --------------------------------------------------------------------------- kernel
 _LIB: ct.CDLL | None = None
 _LIB_ERROR: str | None = None
@@ -172,40 +241,15 @@ def kernel_path() -> Path:
     RuntimeError
         If the compiler cannot be run or fails (with the tail of its output).
     """
-    from decosim.fmus.build import cache_dir, fmi_headers
+    from decosim.fmus.build import fmi_headers
 
     src = Path(__file__).with_name("kernel.c")
     inc = fmi_headers()
-    cc = os.environ.get("CC", "gcc")
     digest = hashlib.sha256()
     digest.update(src.read_bytes())
-    digest.update(" ".join((cc, *_CFLAGS)).encode())
     for name in ("fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
         digest.update((inc / name).read_bytes())
-    cache = cache_dir().parent / "engine"
-    cache.mkdir(parents=True, exist_ok=True)
-    target = cache / f"kernel-{digest.hexdigest()[:16]}.so"
-    if target.is_file():
-        return target
-    with locked(cache / ".kernel.lock"):
-        if target.is_file():
-            return target  # another process built it while we waited
-        fd, tmp = tempfile.mkstemp(prefix=".kernel-", suffix=".so.part", dir=cache)
-        os.close(fd)
-        try:
-            cmd = [*shlex.split(cc), *_CFLAGS, f"-I{inc}", str(src), "-o", tmp, "-lm"]
-            try:
-                proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-            except OSError as exc:
-                raise RuntimeError(f"cannot run the C compiler {cc!r}: {exc}") from exc
-            if proc.returncode != 0:
-                tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-20:])
-                raise RuntimeError(f"the C compiler {cc!r} failed on {src} (exit {proc.returncode}):\n{tail}")
-            os.replace(tmp, target)
-        finally:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-    return target
+    return _compile_cached("kernel", src, digest, (f"-I{inc}",))
 
 
 def _kernel() -> ct.CDLL | None:
@@ -228,41 +272,124 @@ def _kernel() -> ct.CDLL | None:
     return _LIB
 
 
+# --------------------------------------------------------------------------- symbolic laws
+_LAW_PREFIX = "decosim_law"
+
+
+@dataclass(frozen=True)
+class LawLibrary:
+    """A law's generated C, compiled and loaded: what the kernel calls.
+
+    Attributes
+    ----------
+    path : Path
+        The shared object (``<cache>/engine/law-<hash>.so``, the hash of the
+        generated source, compiler and flags: one build per law structure,
+        whatever its gains, which are parameters).
+    output, update : int
+        Addresses of ``decosim_law_output`` and ``decosim_law_update``.
+    sz_arg, sz_res, sz_iw, sz_w : int
+        Work-vector lengths that serve both functions.
+    """
+
+    path: Path
+    output: int
+    update: int
+    sz_arg: int
+    sz_res: int
+    sz_iw: int
+    sz_w: int
+    handle: Any = None
+
+
+_LAWS: dict[int, tuple[Any, LawLibrary]] = {}  # id(law) -> (law kept alive, its library)
+_LOADED: dict[Path, LawLibrary] = {}
+
+
+def law_library(law: Any) -> LawLibrary:
+    """Generate, compile (cached on disk by content, file-locked) and load ``law``'s C.
+
+    Raises
+    ------
+    RuntimeError
+        If the compiler fails.
+    """
+    hit = _LAWS.get(id(law))
+    if hit is not None and hit[0] is law:
+        return hit[1]
+    text = law.c_source(_LAW_PREFIX).encode()
+    digest = hashlib.sha256(text)
+    cache = _cache()
+    src = cache / f"law-{hashlib.sha256(text).hexdigest()[:16]}.c"
+    if not src.is_file():
+        fd, tmp = tempfile.mkstemp(prefix=".law-", suffix=".c.part", dir=cache)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(text)
+        os.replace(tmp, src)
+    path = _compile_cached("law", src, digest)
+    lib = _LOADED.get(path)
+    if lib is None:
+        dll = ct.CDLL(str(path))
+        sizes = []
+        for name in law.c_functions(_LAW_PREFIX):
+            work = getattr(dll, f"{name}_work")
+            work.restype = ct.c_int
+            sz = [ct.c_longlong() for _ in range(4)]
+            if work(*[ct.byref(v) for v in sz]) != 0:
+                raise RuntimeError(f"{path}: {name}_work failed")
+            sizes.append([int(v.value) for v in sz])
+        out_name, upd_name = law.c_functions(_LAW_PREFIX)
+        (a_o, r_o, i_o, w_o), (a_u, r_u, i_u, w_u) = sizes
+        lib = LawLibrary(
+            path=path,
+            output=_fn(dll, out_name),
+            update=_fn(dll, upd_name),
+            sz_arg=max(5, a_o, a_u),  # at least the 4 / 5 arguments the kernel sets
+            sz_res=max(1, r_o, r_u),
+            sz_iw=max(1, i_o, i_u),
+            sz_w=max(1, w_o, w_u),
+            handle=dll,
+        )
+        _LOADED[path] = lib
+    if len(_LAWS) > 1024:  # campaigns build many laws: forget the oldest
+        _LAWS.clear()
+    _LAWS[id(law)] = (law, lib)
+    return lib
+
+
 # --------------------------------------------------------------------------- support
-def _record_ok(u: Any, h: float, t0: float, stop: float, n_steps: int) -> bool:
-    inc = max(1, round(h / u.step))
-    n = round((stop - t0) / u.step)
-    return n_steps * inc <= n + 1
+def _timing(plan: RunPlan) -> NativeTiming:
+    return NativeTiming(plan.t0, plan.stop, plan.step, plan.n_steps)
+
+
+def _descriptor(u: Any, timing: NativeTiming) -> Descriptor | str:
+    """The unit's descriptor, or why it has none (protocol of :mod:`decosim.engine.protocol`)."""
+    get = getattr(u, "native_descriptor", None)
+    if get is None:
+        return f"unit {u.name!r} ({type(u).__name__}) has no native implementation (no native_descriptor)"
+    d = get(timing)
+    if isinstance(d, str):
+        return f"unit {u.name!r}: {d}"
+    if not isinstance(d, (NativeFmu, NativeTable, NativeLaw)):
+        return f"unit {u.name!r}: native_descriptor returned {type(d).__name__}, not a native descriptor"
+    return d
 
 
 def unsupported(plan: RunPlan) -> str | None:
-    """``None`` if ``plan`` can run natively, else why not (the first unit or fault in the way)."""
-    from decosim.controllers.ismc import IsmcController
-    from decosim.fmu_unit import FmuUnit
-    from decosim.records import RecordUnit
+    """``None`` if ``plan`` can run natively, else why not (the first unit or fault in the way).
 
+    Compiles (or finds in the cache) the C of every symbolic law of the plan.
+    """
+    timing = _timing(plan)
     for up in plan.units:
-        u = up.unit
-        kind = type(u)
-        if kind is FmuUnit:
-            if not u.real_only:
-                kinds = sorted(set(u.port_types.values()))
-                return f"unit {u.name!r} has {' and '.join(kinds)} ports (native: Real signals only)"
-            fmu = u._fmu
-            if fmu is not None:
-                for fn in ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep", "fmi2SetRealInputDerivatives"):
-                    if not hasattr(fmu.dll, fn):
-                        return f"unit {u.name!r}: the FMU does not export {fn}"
-        elif kind is RecordUnit:
-            if not _record_ok(u, plan.step, plan.t0, plan.stop, plan.n_steps):
-                return f"unit {u.name!r}: record step {u.step} does not tabulate the grid of step {plan.step}"
-        elif kind is IsmcController:
-            if not u._scalar:
-                return f"unit {u.name!r}: ISMC with {u._m} inputs (only m = 1 is native)"
-            if u.params.mu_x and len(u.inputs) != u._n:
-                return f"unit {u.name!r}: state-dependent mu with known interconnections"
-        else:
-            return f"unit {u.name!r} ({kind.__name__}) has no native implementation"
+        d = _descriptor(up.unit, timing)
+        if isinstance(d, str):
+            return d
+        if isinstance(d, NativeLaw):
+            try:
+                law_library(d.law)
+            except (OSError, RuntimeError) as exc:
+                return f"unit {up.name!r}: the generated C of law {d.law.name!r} does not build: {exc}"
     for f in plan.faults:
         if f.spec.kind not in _FAULT_KINDS:
             return f"{f.spec.where}: fault on {f.spec.target} ({f.spec.kind}) has no native implementation"
@@ -281,17 +408,21 @@ def _arr(a: Any, dtype: Any, keep: list) -> int | None:
     return arr.ctypes.data
 
 
+def _own(a: np.ndarray, n: int, what: str) -> int:
+    """Pointer to a unit's own buffer, which the kernel writes in place."""
+    if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.size == n):
+        raise ConfigError(f"native descriptor: {what} must be a contiguous float64 array of {n} entries")
+    if not a.flags.writeable:
+        raise ConfigError(f"native descriptor: {what} is read-only")
+    return a.ctypes.data
+
+
 def _fn(dll: ct.CDLL, name: str) -> int:
     return ct.cast(getattr(dll, name), ct.c_void_p).value  # type: ignore[return-value]
 
 
-def _unit_struct(cu: _Unit, up: UnitPlan, plan: RunPlan, keep: list) -> None:
-    """Fill one kernel unit from its plan (buffer layout, interpolation) and its kind."""
-    from decosim.fmu_unit import FmuUnit
-    from decosim.records import RecordUnit
-
-    u = up.unit
-    h = plan.step
+def _unit_struct(cu: _Unit, up: UnitPlan, plan: RunPlan, d: Descriptor, keep: list) -> None:
+    """Fill one kernel unit from its plan (buffer layout, interpolation) and its descriptor."""
     cu.in_start, cu.in_n = up.inputs.start, up.inputs.stop - up.inputs.start
     cu.out_start, cu.out_n = up.outputs.start, up.outputs.stop - up.outputs.start
     cu.ft = int(up.feedthrough)
@@ -305,37 +436,47 @@ def _unit_struct(cu: _Unit, up: UnitPlan, plan: RunPlan, keep: list) -> None:
         cu.scale = _arr(up.interpolation.scale, np.float64, keep)
         cu.newflag = _arr(up.interpolation.fresh, np.uint8, keep)
     cu.der = _arr(np.zeros(cu.in_n), np.float64, keep)
-    if type(u) is FmuUnit:
-        fmu = u._fmu
-        assert fmu is not None  # initialised before the kernel plan is built
+    if isinstance(d, NativeFmu):
+        if not d.component:
+            raise FmuError(f"unit {up.name!r}: the FMU is not instantiated")
         cu.kind = _KIND_FMU
-        cu.comp = fmu.component
-        cu.set_real = _fn(fmu.dll, "fmi2SetReal")
-        cu.get_real = _fn(fmu.dll, "fmi2GetReal")
-        cu.do_step = _fn(fmu.dll, "fmi2DoStep")
-        cu.set_der = _fn(fmu.dll, "fmi2SetRealInputDerivatives")
-        keep.extend((u._in_vr, u._out_vr, u._der_order))
-        cu.in_vr = ct.addressof(u._in_vr)
-        cu.out_vr = ct.addressof(u._out_vr)
-        cu.der_order = ct.addressof(u._der_order)
-    elif type(u) is RecordUnit:
+        cu.comp = d.component
+        cu.set_real, cu.get_real, cu.do_step = d.set_real, d.get_real, d.do_step
+        cu.set_der = d.set_real_input_derivatives
+        keep.extend((d.input_vr, d.output_vr, d.derivative_order))
+        cu.in_vr = ct.addressof(d.input_vr)
+        cu.out_vr = ct.addressof(d.output_vr)
+        cu.der_order = ct.addressof(d.derivative_order)
+    elif isinstance(d, NativeTable):
+        if cu.out_n != 1 or len(d.values) < plan.n_steps + 1:
+            raise ConfigError(f"unit {up.name!r}: a native table has one output and n_steps + 1 values")
         cu.kind = _KIND_RECORD
-        inc = max(1, round(h / u.step))
-        cu.table = _arr(u._grid[::inc][: plan.n_steps + 1], np.float64, keep)
+        cu.table = _arr(d.values[: plan.n_steps + 1], np.float64, keep)
         cu.rec_k = 0
-    else:  # IsmcController, m = 1
-        p = u.params
-        cu.kind = _KIND_ISMC
-        cu.n_x = len(u.inputs)
-        cu.pos = _arr(u._pos, np.int64, keep)
-        x = np.zeros(cu.n_x)
-        keep.append(x)
-        cu.x = x.ctypes.data
-        cu.k1 = _arr(u._k1, np.float64, keep)
-        cu.g1 = _arr(u._g1, np.float64, keep)
-        cu.m1 = _arr(u._m1, np.float64, keep)
-        cu.mu0, cu.mu_x, cu.beta = float(p.mu0), float(p.mu_x), float(p.beta)
-        cu.latched, cu.gx0, cu.i1 = 0, 0.0, 0.0
+    else:
+        law = d.law
+        lib = law_library(law)
+        if cu.out_n != len(law.outputs):
+            raise ConfigError(
+                f"unit {up.name!r}: {cu.out_n} outputs for law {law.name!r} with {len(law.outputs)}"
+            )
+        index = {n: i for i, n in enumerate(law.inputs)}
+        cu.kind = _KIND_LAW
+        cu.n_xc = len(law.states)
+        cu.pos = _arr([index[n] for n in up.bound], np.int64, keep)
+        cu.x = _own(d.inputs, len(law.inputs), f"unit {up.name!r}: inputs")
+        cu.xc = _own(d.state, len(law.states), f"unit {up.name!r}: state")
+        keep.extend((d.inputs, d.state))
+        cu.xn = _arr(np.zeros(cu.n_xc), np.float64, keep)
+        cu.lp = _arr(law.p, np.float64, keep)
+        cu.out_fn, cu.upd_fn = lib.output, lib.update
+        arg = (ct.c_void_p * lib.sz_arg)()
+        res = (ct.c_void_p * lib.sz_res)()
+        keep.extend((arg, res, lib))
+        cu.arg, cu.res = ct.addressof(arg), ct.addressof(res)
+        cu.iw = _arr(np.zeros(lib.sz_iw), np.int64, keep)
+        cu.w = _arr(np.zeros(lib.sz_w), np.float64, keep)
+        cu.ut = plan.t0
 
 
 def run(
@@ -364,6 +505,7 @@ def run(
     c_units = (_Unit * max(1, len(units)))()
     c_faults = (_Fault * max(1, len(plan.faults)))()
     writer = BlockWriter(plan, recorder)
+    descs: list[Descriptor] = []
     try:
         prepare_units(plan)
         rngs: list[tuple[int, np.random.Generator, FaultSpec]] = []
@@ -376,8 +518,13 @@ def run(
             cf.start, cf.stop = float(s.start), float(s.stop)
             if s.kind == "noise":  # the manipulator's stream: one draw per active point, drawn per block
                 rngs.append((i, np.random.default_rng(s.seed), s))
+        timing = _timing(plan)
         for i, up in enumerate(plan.units):
-            _unit_struct(c_units[i], up, plan, keep)
+            d = _descriptor(up.unit, timing)
+            if isinstance(d, str):  # it could run natively before it was initialised
+                raise ConfigError(f"engine 'native': {d}")
+            descs.append(d)
+            _unit_struct(c_units[i], up, plan, d, keep)
         buf = np.zeros(plan.size)
         b_k = np.zeros(plan.size)
         b_prev = np.zeros(plan.size)
@@ -436,18 +583,21 @@ def run(
             if stop_requested is not None and stop_requested():
                 raise _Interrupted()
     except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
-        _sync(units, c_units, t0, h, int(cplan.k))
+        _sync(descs, c_units)
         raise fail(plan, writer, exc, k, t) from (None if isinstance(exc, (_Diverged, _Interrupted)) else exc)
-    _sync(units, c_units, t0, h, n_steps)
+    _sync(descs, c_units)
     writer.flush()
     recorder.end(True, "")
     if progress is not None:
         progress(n_steps, n_steps)
 
 
-def _fmi_error(u: Any, code: int, status: int, t: float) -> FmuError:
+def _fmi_error(u: Any, code: int, status: int, t: float) -> FmuError | SimulationError:
     """The FmuError the Python engine would raise for this failed call."""
     from fmpy.fmi1 import FMICallException
+
+    if code == _ERR_LAW:
+        return SimulationError(f"unit {u.name!r}: the generated C of its law failed at t = {t:.6g} s")
 
     inner = FMICallException(function=_ERR_FUNCS.get(code, "?"), status=status)
     if code == 3:
@@ -455,20 +605,10 @@ def _fmi_error(u: Any, code: int, status: int, t: float) -> FmuError:
     return FmuError(f"{u.where}: {inner}")
 
 
-def _sync(units: Sequence[Any], c_units: Any, t0: float, h: float, steps: int) -> None:
-    """Leave the Python-side state of records and controllers as the Python engine would."""
-    from decosim.controllers.ismc import IsmcController
-    from decosim.records import RecordUnit
-
-    for i, u in enumerate(units):
-        cu = c_units[i]
-        if type(u) is RecordUnit and cu.kind == _KIND_RECORD:
-            u._k = int(cu.rec_k) * max(1, round(h / u.step))
-            u.t = t0 + steps * h
-            u._dirty = True
-        elif type(u) is IsmcController and cu.kind == _KIND_ISMC and cu.x:
-            u.u[:] = np.ctypeslib.as_array(ct.cast(cu.x, ct.POINTER(_f64)), (cu.n_x,))
-            u._gx0 = float(cu.gx0) if cu.latched else None
-            u._i1 = float(cu.i1)
-            u.t = t0 + steps * h
-            u._dirty = True
+def _sync(descs: Sequence[Descriptor], c_units: Any) -> None:
+    """Hand every table and law back to its unit (its ``finish``), as the Python engine leaves it."""
+    for d, cu in zip(descs, c_units, strict=False):
+        if isinstance(d, NativeTable):
+            d.finish(int(cu.rec_k))
+        elif isinstance(d, NativeLaw):
+            d.finish(float(cu.ut))
