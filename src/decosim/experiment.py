@@ -228,6 +228,7 @@ def run_system(
     progress: bool = True,
     overwrite: bool = False,
     log: Callable[[str], None] = print,
+    assembly: Any = None,
 ) -> ExperimentResult:
     """Check, run each case, and write everything into the output folder ``out``.
 
@@ -250,6 +251,13 @@ def run_system(
         Clear a folder that holds an earlier run.
     log : callable
         Where short messages go.
+    assembly : Assembly, optional
+        Run on this :class:`~decosim.assembly.Assembly` of the same system
+        (:meth:`~decosim.assembly.Assembly.fits`) instead of assembling it: the
+        designs are not computed again and the FMU instances are reset
+        (``fmi2Reset``) and kept for the caller, who ends them with
+        :meth:`~decosim.assembly.Assembly.terminate`. The results are those of
+        a fresh assembly.
 
     Returns
     -------
@@ -280,6 +288,11 @@ def run_system(
         if unknown:
             raise ConfigError(f"unknown case(s) {unknown}; known: {known}")
     selected = [c for c in system.cases if cases is None or c.name in cases]
+    if assembly is not None and not assembly.fits(system):
+        raise ConfigError(
+            "assembly: it was built for another system (components, connections, step or "
+            "FMU files differ); pass the assembly of this system, or none"
+        )
     every = int(getattr(system, "record_every", 1) or 1)
     precision = str(getattr(system, "record_precision", "float64"))
     folder = RunFolderWriter(out, overwrite=overwrite)
@@ -289,7 +302,7 @@ def run_system(
     with _StopSignals() as stop:
         folder.claim(_header(system, selected), [c.name for c in selected], expected)
         try:
-            asm, master = _prepare(system, selected, folder, stop, every)
+            asm, master, end = _prepare(system, selected, folder, stop, every, assembly)
         except DecosimError:
             folder.undo()  # an input error: leave nothing behind
             raise
@@ -303,7 +316,7 @@ def run_system(
         stop.raising = False  # from here on a signal ends the run at the next safe point
         try:
             return _run(system, selected, folder, stop, asm, master, every, precision, figures, progress,
-                        log, t_start)  # fmt: skip
+                        log, t_start, end)  # fmt: skip
         except BaseException as exc:
             if folder.info.get("status") == "running":  # e.g. run.json itself could not be written
                 with contextlib.suppress(Exception):
@@ -312,7 +325,7 @@ def run_system(
             raise
         finally:
             with contextlib.suppress(Exception):
-                master.terminate()
+                end()
 
 
 def _since(t0: float) -> float:
@@ -326,24 +339,40 @@ def _interrupted(stop: _StopSignals, where: str) -> RunInterrupted:
     return exc
 
 
-def _prepare(system: Any, selected: Sequence[Any], folder: RunFolderWriter, stop: _StopSignals, every: int):
-    """Assemble and check every selected case before the first step."""
+def _prepare(
+    system: Any,
+    selected: Sequence[Any],
+    folder: RunFolderWriter,
+    stop: _StopSignals,
+    every: int,
+    assembly: Any,
+):
+    """Assemble (or reuse ``assembly``) and check every selected case before the first step.
+
+    Returns the assembly, the master and what ends the run's units (terminate
+    them, or only release them when the assembly is the caller's).
+    """
     from decosim.assembly import assemble
     from decosim.master import Master
 
     with stop.mode(raising=True):
-        with keep_cwd():
-            asm = assemble(system)
-        master = Master(
-            asm.units,
-            system.connections,
-            system.step,
-            system.scheme,
-            system.record,
-            system.inputs,
-            engine=system.engine,
-        )
+        if assembly is None:
+            with keep_cwd():
+                asm = assemble(system)
+        else:
+            asm = assembly
+            asm.restore()  # the configured start values, whatever the last run set
+        end = asm.terminate if assembly is None else asm.release
         try:
+            master = Master(
+                asm.units,
+                system.connections,
+                system.step,
+                system.scheme,
+                system.record,
+                system.inputs,
+                engine=system.engine,
+            )
             for case in selected:  # contract 3: every case's checks before any step
                 with keep_cwd():
                     master.check_case(system.stop, case, system.faults, every=every)
@@ -365,9 +394,9 @@ def _prepare(system: Any, selected: Sequence[Any], folder: RunFolderWriter, stop
             folder.write_json("gains.json", asm.designs)
             folder.save(phase="cases", coupling=report)
         except BaseException:
-            master.terminate()
+            end()
             raise
-    return asm, master
+    return asm, master, end
 
 
 def _run(
@@ -383,6 +412,7 @@ def _run(
     progress: bool,
     log: Callable[[str], None],
     t_start: float,
+    end: Callable[[], None],
 ) -> ExperimentResult:
     bar = None
     if progress:
@@ -454,7 +484,7 @@ def _run(
     finally:
         if bar is not None:
             bar.close()
-    master.terminate()
+    end()
     try:
         with stop.mode(raising=True):
             metrics, figs = _family_outputs(system, folder, figures, progress, log)

@@ -255,7 +255,11 @@ class FmuUnit(Unit):
         self._log: _FmuLog | None = None
         self.set_parameters(parameters or {})
         self._fmu: FMU2Slave | None = None
-        self._initialized = False
+        self._initialized = False  # between exitInitializationMode and terminate
+        self._used = False  # any call after fmi2Instantiate / fmi2Reset: reset before the next run
+        #: How often this unit instantiated its FMU, and reset it for another run.
+        self.instantiations = 0
+        self.resets = 0
         self._out = _TypedPorts([self._vars[n] for n in self.outputs])
         self._out_np = np.zeros(len(self.outputs))
         self._out_vr, self._out_val = self._out.real_vr, self._out.real_val
@@ -415,15 +419,32 @@ class FmuUnit(Unit):
     def _instantiate(self) -> None:
         self._log = _FmuLog()
         self._fmu = load_slave(self.path, self.model_description, self.name, self.where, self._log)
+        self._used = False
+        self.instantiations += 1
 
     def initialize(self, t0: float, t_stop: float) -> None:
-        """(Re)initialise: reset if already run, apply start values, init mode."""
+        """(Re)initialise: reset if already used, apply start values, init mode.
+
+        An instance used before (a run, a run that failed or diverged, a refused
+        start value, :meth:`release`) is reset with ``fmi2Reset``, which FMI 2.0
+        allows in every state but fatal and which returns the instance to
+        *instantiated* with the model description's start values; the start
+        values of this run are then set again. If the FMU refuses the reset
+        (a status worse than warning), the instance is freed and a fresh one
+        instantiated from the same extracted binary.
+        """
+        if self._fmu is not None and self._used:
+            try:
+                self._call("reset", self._fmu.reset)
+                self.resets += 1
+            except FmuError as exc:
+                _logger.debug("%s: fmi2Reset refused, using a fresh instance (%s)", self.where, exc)
+                self._free()
         if self._fmu is None:
             self._instantiate()
-        elif self._initialized:
-            self._call("reset", self._fmu.reset)
         fmu = self._fmu
         assert fmu is not None
+        self._used = True
         self._call("setupExperiment", fmu.setupExperiment, None, t0, t_stop)
         for key, value in self.parameters.items():
             var = self._vars[key]
@@ -513,6 +534,20 @@ class FmuUnit(Unit):
         assert self._fmu is not None
         return np.array(self._fmu.getReal([self._vars[n].valueReference for n in names]))
 
+    def release(self) -> None:
+        """End a run but keep the instance: ``fmi2Terminate``; the next :meth:`initialize` resets it."""
+        if self._fmu is not None and self._initialized:
+            self._initialized = False
+            with contextlib.suppress(FMICallException):  # an instance in error: the reset decides
+                self._fmu.terminate()
+
+    def _free(self) -> None:
+        fmu, self._fmu = self._fmu, None
+        self._initialized = self._used = False
+        if fmu is not None:
+            with contextlib.suppress(Exception):  # best effort: an instance that failed to reset
+                fmu.freeInstance()
+
     def terminate(self) -> None:
         """Terminate and free the instance."""
         if self._fmu is not None:
@@ -524,4 +559,4 @@ class FmuUnit(Unit):
                 pass
             finally:
                 fmu.freeInstance()
-            self._initialized = False
+            self._initialized = self._used = False

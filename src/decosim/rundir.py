@@ -127,7 +127,7 @@ def _output_error(path: Path, exc: OSError) -> OutputError:
     return OutputError(f"{path}: cannot write ({why}); what was written before is kept")
 
 
-def atomic_write(path: Path, data: str | bytes, *, exclusive: bool = False) -> None:
+def atomic_write(path: Path, data: str | bytes, *, exclusive: bool = False, durable: bool = True) -> None:
     """Write ``data`` to ``path`` via a temporary name in the same folder and a rename.
 
     Parameters
@@ -139,6 +139,11 @@ def atomic_write(path: Path, data: str | bytes, *, exclusive: bool = False) -> N
     exclusive : bool
         Fail with :class:`FileExistsError` if ``path`` exists (the rename is a
         hard link then, which never replaces a file).
+    durable : bool
+        ``fsync`` the file and its folder (the content survives a power loss).
+        Without it the write is still atomic for every process (a killed one
+        included); used for the intermediate ``run.json`` updates, whose loss
+        after a power cut only makes the run look interrupted.
 
     Raises
     ------
@@ -151,8 +156,9 @@ def atomic_write(path: Path, data: str | bytes, *, exclusive: bool = False) -> N
     try:
         with open(tmp, "wb") as fh:
             fh.write(raw)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         if exclusive:
             os.link(tmp, path)
             os.unlink(tmp)
@@ -170,7 +176,8 @@ def atomic_write(path: Path, data: str | bytes, *, exclusive: bool = False) -> N
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
-    _fsync_dir(path.parent)
+    if durable:
+        _fsync_dir(path.parent)
 
 
 def _jsonable(obj: Any) -> Any:
@@ -602,7 +609,7 @@ class RunFolderWriter:
             "files": {},
         }
         try:
-            atomic_write(out / RUN_FILE, self._dump(), exclusive=True)
+            atomic_write(out / RUN_FILE, self._dump(), exclusive=True, durable=False)
         except FileExistsError:
             raise ConfigError(f"--out {out}: another run claimed the folder first; choose another") from None
         except OutputError as exc:
@@ -629,13 +636,19 @@ class RunFolderWriter:
     def _dump(self) -> str:
         return json.dumps(_jsonable(self.info), indent=2, allow_nan=False) + "\n"
 
-    def save(self, **changes: Any) -> None:
-        """Update top-level fields and rewrite run.json atomically."""
+    def save(self, durable: bool = False, **changes: Any) -> None:
+        """Update top-level fields and rewrite run.json atomically.
+
+        Only the final state (:meth:`finish`) is ``durable`` (fsynced): every
+        result file is fsynced before it, so a ``run.json`` that survives a
+        power cut saying ``completed`` has its results on disk; a lost
+        intermediate update only makes the run look interrupted.
+        """
         self.info.update(changes)
         self.info["updated"] = _now()
         if "phase" in changes:  # when each phase began
             self.info.setdefault("phases", {})[changes["phase"]] = self.info["updated"]
-        atomic_write(self.out / RUN_FILE, self._dump())
+        atomic_write(self.out / RUN_FILE, self._dump(), durable=durable)
 
     def case(self, name: str, **changes: Any) -> None:
         """Update one case's entry and rewrite run.json."""
@@ -650,7 +663,7 @@ class RunFolderWriter:
             if entry["status"] == "running":
                 entry["status"] = "interrupted" if status == "interrupted" else "failed"
                 entry["completed"] = False
-        self.save(status=status, error=error, finished=_now(), seconds=seconds)
+        self.save(durable=True, status=status, error=error, finished=_now(), seconds=seconds)
 
     def write_json(self, name: str, data: Any) -> Path:
         """Write ``name`` (a JSON file) atomically and list it in run.json."""

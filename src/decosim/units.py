@@ -81,6 +81,9 @@ class Unit(ABC):
     def do_step(self, t: float, h: float) -> None:
         """Advance from ``t`` to ``t + h`` with the inputs held."""
 
+    def release(self) -> None:  # noqa: B027 - optional hook
+        """End a run, keeping what the next run can reuse (an FMU instance); see :meth:`initialize`."""
+
     def terminate(self) -> None:  # noqa: B027 - optional hook
         """Release resources; called once, also after a failure."""
 

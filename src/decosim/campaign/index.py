@@ -68,10 +68,12 @@ def flatten_metrics(metrics: pd.DataFrame | None) -> dict[str, float]:
         return {}
     ident = next((c for c in ("instance", "subsystem", "floor") if c in metrics.columns), None)
     row: dict[str, float] = {}
-    for col in metrics.columns:
-        if col in _IDENT or not pd.api.types.is_numeric_dtype(metrics[col]):
-            continue
-        vals = metrics[col].to_numpy(dtype=float)
+    dtypes = metrics.dtypes
+    cols = [c for c in metrics.columns if c not in _IDENT and pd.api.types.is_numeric_dtype(dtypes[c])]
+    table = metrics[cols].to_numpy(dtype=float) if cols else np.zeros((len(metrics), 0))
+    names = list(metrics[ident]) if ident is not None else []
+    for j, col in enumerate(cols):
+        vals = table[:, j]
         finite = vals[~np.isnan(vals)]
         if finite.size == 0:
             agg = math.nan
@@ -83,7 +85,7 @@ def flatten_metrics(metrics: pd.DataFrame | None) -> dict[str, float]:
             agg = float(np.mean(finite))
         row[col] = agg
         if ident is not None:
-            for name, v in zip(metrics[ident], vals, strict=True):
+            for name, v in zip(names, vals, strict=True):
                 row[f"{col}.{name}"] = float(v)
     return row
 

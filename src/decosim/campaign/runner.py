@@ -4,10 +4,10 @@ Without a scheduler address, :func:`run_campaign` starts a
 :class:`distributed.LocalCluster` bound to 127.0.0.1 (worker processes, one
 thread each, no dashboard). With one, it connects to a running cluster
 (``dask scheduler`` / ``dask worker ADDRESS`` on any machine that has decosim
-and the FMU cache). Each run is one Dask task that calls
-:func:`decosim.experiment.run_system` into ``runs/<run-id>/`` (the output-folder
-protocol) and returns one row of metrics; the client writes the index after
-every finished run.
+and the FMU cache). A Dask task runs a small batch of runs (``[run] batch``),
+each with :func:`decosim.experiment.run_system` into ``runs/<run-id>/`` (the
+output-folder protocol), and returns one row of metrics per run; the client
+rewrites the index at most once a second as batches finish, and at the end.
 
 Nothing finished is lost: a run's folder is complete on disk before its task
 returns, the index is rewritten atomically, and on a re-run the folders are
@@ -18,8 +18,9 @@ A run that raises (divergence, a controller that cannot be designed, ...) is
 recorded as failed with its message and the others go on; failed runs are
 retried on the next invocation until they have failed ``1 + max_retries`` times.
 
-Workers share the FMU cache (content-hashed, file-locked: each FMU is built once)
-and extract each FMU once per process (:mod:`decosim.fmu_unit`).
+Workers share the FMU cache (content-hashed, file-locked: each FMU is built once),
+extract each FMU once per process (:mod:`decosim.fmu_unit`) and keep the
+assembly of each base system, FMU instances included (reset between runs).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import pandas as pd
 
@@ -56,6 +57,7 @@ __all__ = [
     "CampaignResult",
     "default_out",
     "execute_run",
+    "execute_runs",
     "local_cluster",
     "run_campaign",
     "summary_line",
@@ -109,77 +111,50 @@ def _quiet(*_: object, **__: object) -> None:
     return None
 
 
-#: Per worker process: assembly key -> (Assembly, the units' configured parameters).
-_ASSEMBLIES: dict[str, tuple[Any, dict[str, dict[str, Any]]]] = {}
-_MAX_ASSEMBLIES = 16
+class _Assemblies:
+    """This worker process's assemblies, by :func:`decosim.assembly.assembly_key` (least recent out first).
 
-
-class _Reuse:
-    """Whether the last run on this worker reused a cached assembly."""
-
-    hit = False
-
-
-@contextlib.contextmanager
-def _reuse_assembly(key: str | None) -> Iterator[None]:
-    """Let ``run_system`` reuse this worker's assembly of the same system (same ``key``).
-
-    Runs of a campaign that differ only in their case (faults, mismatched plant
-    parameters, disabled components) share one assembled system: FMU model
-    descriptions, the linearised plants and the LMI designs are computed once
-    per worker. The FMU instances themselves are freed by ``run_system`` at the
-    end of each run (the output-folder protocol terminates them) and
-    instantiated again by the next one, from the same extracted binary. Each
-    unit's configured parameters are restored before a reuse, so nothing of one
-    run's case leaks into the next. ``run_system`` has no argument for a
-    prepared assembly, so :func:`decosim.assembly.assemble` (and any module-level
-    alias of it on the run path) is a caching wrapper for the duration of the
-    call (one thread per worker); the index column ``assembly_reused``
-    shows that it took effect.
+    Runs of a campaign that differ only in their case (faults, a model
+    mismatch, disabled components) share one assembled system: the FMU model
+    descriptions, the linearised plants, the LMI designs and the FMU instances
+    themselves, which :func:`decosim.experiment.run_system` resets
+    (``fmi2Reset``, or a fresh instance where the FMU refuses) and sets the
+    run's start values on. An assembly that raised anything but a
+    :class:`~decosim.errors.DecosimError` is dropped (terminated).
     """
-    import sys
 
-    import decosim.assembly
-    import decosim.experiment  # the run path must be loaded to be patched
+    limit = 8
+    cache: ClassVar[dict[str, Any]] = {}
 
-    original = decosim.assembly.assemble
-    _Reuse.hit = False
-    mods = [decosim.assembly] + [  # the module itself (run_system imports it at call time) and aliases
-        m
-        for name in ("decosim.experiment", "decosim.rundir")
-        if (m := sys.modules.get(name)) is not None and getattr(m, "assemble", None) is original
-    ]
-    if key is None or not mods:
-        yield
-        return
+    @classmethod
+    def get(cls, system: Any) -> tuple[Any, bool]:
+        """``(assembly, reused)`` for ``system`` (assembled on a miss)."""
+        from decosim.assembly import assemble, assembly_key
+        from decosim.rundir import keep_cwd
 
-    def assemble(system: Any) -> Any:
-        hit = _ASSEMBLIES.get(key)
-        _Reuse.hit = hit is not None
-        if hit is None:
-            asm = original(system)
-            saved = {
-                u.name: dict(getattr(u, "parameters", {})) for u in asm.units if hasattr(u, "parameters")
-            }
-            while len(_ASSEMBLIES) >= _MAX_ASSEMBLIES:
-                _ASSEMBLIES.pop(next(iter(_ASSEMBLIES)))
-            _ASSEMBLIES[key] = hit = (asm, saved)
-        asm, saved = hit
-        for u in asm.units:
-            if u.name in saved:
-                u.parameters = dict(saved[u.name])
-        return asm
+        key = assembly_key(system)
+        asm = cls.cache.pop(key, None)
+        if asm is not None and not asm.fits(system, key):  # an FMU file changed on disk
+            asm.terminate()
+            asm = None
+        reused = asm is not None
+        if asm is None:
+            with keep_cwd():
+                asm = assemble(system)
+        cls.cache[key] = asm
+        while len(cls.cache) > cls.limit:
+            cls.cache.pop(next(iter(cls.cache))).terminate()
+        return asm, reused
 
-    for m in mods:
-        m.assemble = assemble  # type: ignore[attr-defined]
-    try:
-        yield
-    except BaseException:
-        _ASSEMBLIES.pop(key, None)  # a failed run may leave an instance in an error state
-        raise
-    finally:
-        for m in mods:
-            m.assemble = original  # type: ignore[attr-defined]
+    @classmethod
+    def drop(cls, system: Any) -> None:
+        """Terminate and forget the assembly of ``system``."""
+        from decosim.assembly import assembly_key
+
+        with contextlib.suppress(Exception):
+            asm = cls.cache.pop(assembly_key(system), None)
+            if asm is not None:
+                asm.terminate()
 
 
 def execute_run(
@@ -188,48 +163,45 @@ def execute_run(
     source: str | None,
     run_dir: str,
     figures: bool,
-    assembly_key: str | None = None,
+    reuse: bool = True,
 ) -> dict[str, Any]:
     """Run one campaign run on a worker and return its index row.
 
-    Never raises for a failing run: a :class:`~decosim.errors.DecosimError`
-    (divergence, configuration found wrong at run time, FMU failure) or an
-    unexpected exception becomes ``status = "failed"`` with the message.
+    With ``reuse``, the run goes on this worker's assembly of the same system
+    (see :class:`_Assemblies`); the index column ``assembly_reused`` says
+    whether one was there. Never raises for a failing run: a
+    :class:`~decosim.errors.DecosimError` (divergence, configuration found wrong
+    at run time, FMU failure) or an unexpected exception becomes
+    ``status = "failed"`` with the message.
     """
-    import inspect
-    import shutil
-
     from decosim.experiment import run_system
     from decosim.system import parse_system
 
     t0 = time.perf_counter()
     out = Path(run_dir)
     row: dict[str, Any] = {"run_id": run_id, "worker": f"{socket.gethostname()}:{os.getpid()}"}
+    system = None
     try:
         if folder_status(out)[0] == "completed":  # finished by an earlier attempt whose result was lost
             row.update(status="completed", error="", error_type="", **flatten_metrics(folder_metrics(out)))
             row["seconds"] = time.perf_counter() - t0
             return row
         system = parse_system(json.loads(table_json), Path(source) if source else None)
-        params = inspect.signature(run_system).parameters
-        kwargs: dict[str, Any] = {"figures": figures, "progress": False}
-        if "overwrite" in params:
-            kwargs["overwrite"] = True  # our own folder, left by an interrupted attempt
-        elif out.exists():
-            shutil.rmtree(out)
-        if "log" in params:
-            kwargs["log"] = _quiet
-        with _reuse_assembly(assembly_key):
-            run_system(system, out, **kwargs)
+        asm, reused = _Assemblies.get(system) if reuse else (None, False)
+        res = run_system(
+            system, out, figures=figures, progress=False, overwrite=True, log=_quiet, assembly=asm
+        )
         status, err = folder_status(out)
         if status != "completed":
             raise DecosimError(f"run folder says {status}: {err}")
-        row.update(status="completed", error="", error_type="", **flatten_metrics(folder_metrics(out)))
-        row["assembly_reused"] = _Reuse.hit
+        metrics = res.metrics if isinstance(res.metrics, pd.DataFrame) else folder_metrics(out)
+        row.update(status="completed", error="", error_type="", **flatten_metrics(metrics))
+        row["assembly_reused"] = reused
     except DecosimError as exc:
-        _ASSEMBLIES.pop(assembly_key or "", None)
         row.update(status="failed", error=str(exc)[:4000], error_type=type(exc).__name__)
     except Exception as exc:  # an internal error in one run must not stop the campaign
+        if system is not None:
+            _Assemblies.drop(system)
         row.update(
             status="failed",
             error=f"internal error: {type(exc).__name__}: {exc}"[:4000],
@@ -237,6 +209,18 @@ def execute_run(
         )
     row["seconds"] = time.perf_counter() - t0
     return row
+
+
+def execute_runs(
+    runs: list[tuple[str, str, str | None, str]], figures: bool, reuse: bool = True
+) -> list[dict]:
+    """Run a batch of runs ``(run_id, table_json, source, run_dir)`` one after another; their rows.
+
+    Each run's folder is complete on disk when it finishes, so a worker lost
+    in the middle of a batch loses no finished run: the batch is run again
+    elsewhere and :func:`execute_run` skips the folders that say ``completed``.
+    """
+    return [execute_run(*r, figures, reuse) for r in runs]
 
 
 # -- on the client ------------------------------------------------------------------
@@ -503,55 +487,65 @@ def _execute_all(
         own_client = False
     bar = None
     n_ok = n_bad = 0
-    futures: dict[Any, RunPlan] = {}
+    futures: dict[Any, list[RunPlan]] = {}
     try:
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=len(exp.runs), initial=skipped, unit="run", desc=exp.campaign.name)
-        for plan in todo:
-            attempt = int(index.rows[plan.run_id].get("attempts") or 0) + 1
+        size = _batch_size(exp.campaign.run.batch, len(todo), _n_workers(client, workers))
+        reuse = exp.campaign.run.reuse_assembly
+        for i in range(0, len(todo), size):
+            batch = todo[i : i + size]
+            args = [
+                (
+                    plan.run_id,
+                    json.dumps(plan.table),
+                    str(plan.source) if plan.source else None,
+                    str(out / "runs" / plan.run_id),
+                )
+                for plan in batch
+            ]
             fut = client.submit(
-                execute_run,
-                plan.run_id,
-                json.dumps(plan.table),
-                str(plan.source) if plan.source else None,
-                str(out / "runs" / plan.run_id),
+                execute_runs,
+                args,
                 exp.campaign.run.figures,
-                plan.assembly_key if exp.campaign.run.reuse_assembly else None,
-                key=f"decosim-run-{plan.run_id}-{attempt}-{os.getpid()}-{time.time_ns()}",
+                reuse,
+                key=f"decosim-runs-{batch[0].run_id}-{len(batch)}-{os.getpid()}-{time.time_ns()}",
                 pure=False,
             )
-            futures[fut] = plan
+            futures[fut] = batch
         for fut in as_completed(list(futures)):
-            plan = futures[fut]
+            batch = futures[fut]
             try:
-                result = fut.result()
+                results = fut.result()
             except Exception as exc:  # the task itself was lost (KilledWorker, cancelled, ...)
-                result = {
+                lost = {
                     "status": "failed",
                     "error": f"worker lost: {type(exc).__name__}: {exc}"[:4000],
                     "error_type": "WorkerLost",
                     "seconds": None,
                     "worker": "",
                 }
-            row = index.rows[plan.run_id]
-            errors = json.loads(row.get("errors") or "[]")
-            if result["status"] == "failed":
-                errors.append(result["error"])
-                n_bad += 1
-            else:
-                n_ok += 1
-            keep = {"run_id": plan.run_id, "grid_index": plan.index, **plan.params}
-            index.rows[plan.run_id] = {
-                **keep,
-                **{k: v for k, v in result.items() if k != "run_id"},
-                "attempts": int(row.get("attempts") or 0) + 1,
-                "errors": json.dumps(errors),
-            }
+                results = [lost] * len(batch)
+            for plan, result in zip(batch, results, strict=True):
+                row = index.rows[plan.run_id]
+                errors = json.loads(row.get("errors") or "[]")
+                if result["status"] == "failed":
+                    errors.append(result["error"])
+                    n_bad += 1
+                else:
+                    n_ok += 1
+                keep = {"run_id": plan.run_id, "grid_index": plan.index, **plan.params}
+                index.rows[plan.run_id] = {
+                    **keep,
+                    **{k: v for k, v in result.items() if k != "run_id"},
+                    "attempts": int(row.get("attempts") or 0) + 1,
+                    "errors": json.dumps(errors),
+                }
             index.write()
             if bar is not None:
-                bar.update(1)
+                bar.update(len(batch))
                 bar.set_postfix(done=skipped + n_ok, failed=n_bad, remaining=len(todo) - n_ok - n_bad)
     except BaseException:
         for fut in futures:
@@ -566,6 +560,20 @@ def _execute_all(
         if own_cluster is not None:
             own_cluster.close()
     return n_ok, n_bad
+
+
+def _n_workers(client: Any, workers: int | None) -> int:
+    try:
+        return max(1, len(client.scheduler_info().get("workers", {})))
+    except Exception:  # pragma: no cover - a scheduler that does not say
+        return max(1, workers or 1)
+
+
+def _batch_size(batch: int | None, n_runs: int, n_workers: int) -> int:
+    """Runs per task: ``batch``, or about four tasks per worker with at most 8 runs each."""
+    if batch is not None:
+        return batch
+    return max(1, min(8, n_runs // (4 * n_workers)))
 
 
 def summary_line(res: CampaignResult) -> str:

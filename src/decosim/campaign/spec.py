@@ -18,7 +18,7 @@ misspelt keys. Layout (see ``examples/campaign-building.toml``)::
     [[variants]] name = "alg-3-4", set = { design = "3-4" }, controllers = [...],
                 parameters = { floor1 = { damper_mode = 1 } }, disable = ["ctrl1"]
     [sample]    n = 50, seed = 1              (a seeded random sample instead of the full grid)
-    [run]       max_retries = 2, figures = false, reuse_assembly = true
+    [run]       max_retries = 2, figures = false, reuse_assembly = true, batch = 4
     [report]    drift_limit = 0.05            (m; "stable" also needs max drift below it)
 
 Model mismatch follows thesis section 2.7.3 (Fig. 2-25: model parameters
@@ -219,12 +219,18 @@ class RunOptions(_Model):
         Write each run's figures (PNG) too (slow; the campaign report has its own).
     reuse_assembly : bool
         Reuse a worker's assembled system (model descriptions, linearisations,
-        LMI designs) for runs that differ only in their case.
+        LMI designs, the FMU instances, reset between runs) for runs that
+        differ only in their case.
+    batch : int, optional
+        Runs per Dask task (default: about four tasks per worker, at most 8
+        runs each); larger batches cost less scheduling per run, smaller ones
+        balance the workers better at the end of a campaign.
     """
 
     max_retries: Annotated[int, Field(ge=0, le=100)] = 2
     figures: bool = False
     reuse_assembly: bool = True
+    batch: Annotated[int, Field(ge=1, le=1000)] | None = None
 
 
 class ReportOptions(_Model):
