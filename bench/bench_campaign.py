@@ -3,29 +3,38 @@
 Usage::
 
     python bench/bench_campaign.py                 # all parts
-    python bench/bench_campaign.py --runs 24 --stop 1.0 --skip-200
+    python bench/bench_campaign.py --runs 24 --stop 1.0 --skip-200 --repeat 2
 
 What it measures (3-floor building of thesis section 3.4, El Centro, short runs):
 
 1. *bare*: the same runs one after another in this process with
-   :func:`decosim.experiment.run_system` (a fresh assembly each time, as
-   ``decosim run`` does), after one warm-up run;
+   :func:`decosim.experiment.run_system`: with a fresh assembly each time (as
+   ``decosim run`` does) and on one reused assembly (what a campaign worker
+   does, without any of the campaign machinery), after one warm-up run;
 2. *1 worker* and *2 workers*: the same runs as a campaign on a local cluster
    (cluster start and worker warm-up excluded; the campaign folder, index and
-   scheduling included). Target: 2 workers >= 1.7x the runs/s of 1;
+   scheduling included). Target: 2 workers >= 1.7x the runs/s of 1.
+   ``--repeat`` alternates the two (1, 2, 1, 2, ...) on fresh clusters and
+   reports every pair and the best of each, with the load average beside them
+   (the machine may be shared);
 3. *overhead* of the machinery per run: (wall time per run with 1 worker) -
-   (the task's own time on the worker), i.e. scheduling, result transfer, index
-   rewrites; and the bare time per run next to it;
+   (bare reused-assembly run time), split into the part inside the worker's
+   task (task time - bare) and the part outside it (scheduling, result transfer,
+   the client's index rewrites); the client's own CPU time per run; and the
+   Amdahl bound the serial part allows: with ``w`` the task time and ``c`` the
+   wall time per run outside the tasks (1 worker), 2 workers can at best reach
+   ``(w + c) / (w / 2 + c)``;
 4. a 200-run campaign (a seeded sample of faults x records x stiffness mismatch)
    on 2 workers completes.
 
-The worker processes are started with the multiprocessing "spawn" method, so the
-script guards its entry point with ``if __name__ == "__main__"``.
+The worker processes are started from a forkserver (``decosim.campaign.runner``),
+so the script guards its entry point with ``if __name__ == "__main__"``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
@@ -75,8 +84,9 @@ def _campaign(tmp: Path, text: str, name: str):
     return expand(path)
 
 
-def bare(exp, tmp: Path) -> float:
-    """Seconds per run of the plain single-run path (after one warm-up run)."""
+def bare(exp, tmp: Path) -> tuple[float, float]:
+    """Seconds per run of the plain single-run path: (fresh assembly, one reused assembly)."""
+    from decosim.assembly import assemble
     from decosim.experiment import run_system
     from decosim.system import parse_system
 
@@ -85,31 +95,51 @@ def bare(exp, tmp: Path) -> float:
     t = time.perf_counter()
     for i, s in enumerate(systems):
         run_system(s, tmp / f"bare-{i}", figures=False, progress=False)
-    return (time.perf_counter() - t) / len(systems)
+    fresh = (time.perf_counter() - t) / len(systems)
+    with assemble(systems[0]) as asm:
+        run_system(systems[0], tmp / "reuse-warm", figures=False, progress=False, assembly=asm)
+        t = time.perf_counter()
+        for i, s in enumerate(systems):
+            run_system(s, tmp / f"reuse-{i}", figures=False, progress=False, assembly=asm)
+        reused = (time.perf_counter() - t) / len(systems)
+    return fresh, reused
 
 
-def on_cluster(exp, tmp: Path, workers: int, tag: str) -> tuple[float, float, int]:
-    """(wall seconds, mean task seconds, completed) of the campaign on a fresh local cluster."""
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def on_cluster(exp, tmp: Path, workers: int, tag: str) -> dict[str, float]:
+    """Wall seconds, mean task wall/CPU seconds, client CPU seconds, completed runs, load averages."""
     from decosim.campaign.runner import local_cluster, run_campaign, warm_workers
 
     client, cluster = local_cluster(workers)
     try:
         warm_workers(client)
-        # one warm-up campaign run per worker (first FMU extraction, first solve), not timed
-        run_campaign(_warm_exp(exp, tmp, workers), tmp / f"warm-{tag}", client=client, progress=False)
-        t = time.perf_counter()
+        # one warm-up campaign per worker count (first FMU extraction, first solve), not timed
+        run_campaign(_warm_exp(exp, tmp, workers, tag), tmp / f"warm-{tag}", client=client, progress=False)
+        load0 = _load()
+        t, c = time.perf_counter(), time.process_time()
         res = run_campaign(exp, tmp / f"camp-{tag}", client=client, progress=False)
-        wall = time.perf_counter() - t
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        load1 = _load()
     finally:
         client.close()
         cluster.close()
-    done = int(res.index["status"].eq("completed").sum())
-    return wall, float(res.index["seconds"].mean()), done
+    idx = res.index
+    return {
+        "wall": wall,
+        "task": float(idx["seconds"].mean()),
+        "task_cpu": float(idx["cpu_seconds"].mean()),
+        "client_cpu": cpu,
+        "done": int(idx["status"].eq("completed").sum()),
+        "load": (load0 + load1) / 2,
+    }
 
 
-def _warm_exp(exp, tmp: Path, workers: int):
-    text = GRID.format(stop=0.2, ks=[round(0.05 * (i + 1), 2) for i in range(max(1, workers))])
-    return _campaign(tmp, text.replace('name = "bench"', 'name = "warm"'), f"warm{workers}")
+def _warm_exp(exp, tmp: Path, workers: int, tag: str):
+    text = GRID.format(stop=0.2, ks=[round(0.05 * (i + 1), 2) for i in range(2 * max(1, workers))])
+    return _campaign(tmp, text.replace('name = "bench"', f'name = "warm-{tag}"'), f"warm-{tag}")
 
 
 def main() -> None:
@@ -117,6 +147,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=24, help="runs of the scaling campaign (multiple of 4)")
     ap.add_argument("--stop", type=float, default=1.0, help="simulated seconds per run (1 ms steps)")
     ap.add_argument("--skip-200", action="store_true", help="skip the 200-run campaign")
+    ap.add_argument("--repeat", type=int, default=1, help="alternate 1 and 2 workers this many times")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-campaign-"))
     try:
@@ -124,18 +155,45 @@ def main() -> None:
         ks = [round(0.1 + 0.9 * i / max(1, n_k - 1), 4) for i in range(n_k)]
         exp = _campaign(tmp, GRID.format(stop=args.stop, ks=ks), "scaling")
         n = len(exp.runs)
-        print(f"campaign: {n} runs of the 3-floor building, {args.stop:g} s at 1 ms each")
-        t_bare = bare(exp, tmp)
-        print(f"bare run_system, one by one : {t_bare * 1e3:8.1f} ms/run  ({1 / t_bare:6.2f} runs/s)")
-        w1, task1, d1 = on_cluster(exp, tmp, 1, "w1")
-        w2, task2, d2 = on_cluster(exp, tmp, 2, "w2")
-        r1, r2 = n / w1, n / w2
-        print(f"campaign, 1 worker          : {w1:8.2f} s  {r1:6.2f} runs/s  ({d1}/{n} completed)")
-        print(f"campaign, 2 workers         : {w2:8.2f} s  {r2:6.2f} runs/s  ({d2}/{n} completed)")
-        print(f"speed-up 2 vs 1 workers     : {r2 / r1:8.2f}x  (target >= 1.7x)")
-        print(f"task time on a worker : {task1 * 1e3:8.1f} ms/run (1 worker), {task2 * 1e3:.1f} ms/run (2)")
-        print(f"machinery overhead/run: {(w1 / n - task1) * 1e3:8.1f} ms  (1-worker wall/run - task)")
-        print(f"  vs bare run time    : {t_bare * 1e3:8.1f} ms  (assembly reused on workers)")
+        print(f"campaign: {n} runs of the 3-floor building, {args.stop:g} s at 1 ms each; "
+              f"{os.cpu_count()} CPUs")  # fmt: skip
+        l0 = _load()
+        t_fresh, t_bare = bare(exp, tmp)
+        lb = (l0 + _load()) / 2
+        print(f"bare run_system, fresh assembly : {t_fresh * 1e3:8.1f} ms/run  (load {lb:.1f})")
+        print(f"bare run_system, reused assembly: {t_bare * 1e3:8.1f} ms/run  ({1 / t_bare:6.2f} runs/s)")
+        ones, twos = [], []
+        for r in range(args.repeat):
+            one = on_cluster(exp, tmp, 1, f"w1-{r}")
+            two = on_cluster(exp, tmp, 2, f"w2-{r}")
+            ones.append(one)
+            twos.append(two)
+            print(
+                f"pair {r + 1}: 1 worker {n / one['wall']:6.2f} runs/s (load {one['load']:.1f}), "
+                f"2 workers {n / two['wall']:6.2f} runs/s (load {two['load']:.1f}): "
+                f"{one['wall'] / two['wall']:.2f}x  ({one['done']}/{n}, {two['done']}/{n} completed)"
+            )
+        one = min(ones, key=lambda d: d["wall"])
+        two = min(twos, key=lambda d: d["wall"])
+        r1, r2 = n / one["wall"], n / two["wall"]
+        w, c = one["task"], one["wall"] / n - one["task"]
+        ms = 1e3
+        lines = [
+            f"campaign, 1 worker (best)   : {one['wall']:8.2f} s  {r1:6.2f} runs/s  (load {one['load']:.1f})",
+            f"campaign, 2 workers (best)  : {two['wall']:8.2f} s  {r2:6.2f} runs/s  (load {two['load']:.1f})",
+            f"speed-up 2 vs 1 workers     : {r2 / r1:8.2f}x  (target >= 1.7x)",
+            f"task time on a worker : {one['task'] * ms:8.1f} ms/run wall, {one['task_cpu'] * ms:.1f} ms CPU"
+            f" (1 worker); {two['task'] * ms:.1f} ms wall, {two['task_cpu'] * ms:.1f} ms CPU (2 workers)",
+            f"machinery overhead/run: {(one['wall'] / n - t_bare) * ms:8.1f} ms"
+            "  (1-worker wall/run - bare reused)",
+            f"  inside the task     : {(one['task'] - t_bare) * ms:8.1f} ms  (task - bare reused)",
+            f"  outside the task    : {c * ms:8.1f} ms  (scheduling, transfer, index; not overlapped)",
+            f"  client CPU          : {one['client_cpu'] / n * ms:8.1f} ms/run (1 worker),"
+            f" {two['client_cpu'] / n * ms:.1f} ms/run (2 workers)",
+            f"  vs bare run time    : {t_bare * ms:8.1f} ms (reused assembly), {t_fresh * ms:.1f} ms (fresh)",
+            f"Amdahl bound for 2 workers: {(w + c) / (w / 2 + c):8.2f}x  (serial {c / (w + c):.1%} of a run)",
+        ]
+        print("\n".join(lines))
         if not args.skip_200:
             big = _campaign(tmp, BIG.format(stop=args.stop), "big")
             from decosim.campaign.runner import local_cluster, run_campaign, warm_workers

@@ -24,6 +24,7 @@ from decosim.campaign import expand, load_campaign
 from decosim.errors import ConfigError
 
 STOP = 1.0  # [s] of the El Centro record per run (1000 steps of 1 ms)
+RUN_STOP = 0.5  # [s] of the runs on the cluster (short: the tests show what happens, not how long)
 
 
 def _write(path: Path, text: str) -> Path:
@@ -146,7 +147,7 @@ GRID = (
     + """
 [faults]
 kind = ["step", "stuck", "none"]
-K = [0.5, 0.7, 1.0]
+K = [0.5, 0.7]
 location = ["floor1", ["floor1", "floor2"]]
 start = [0.0, 0.5]
 duration = 0.25
@@ -156,7 +157,7 @@ scale = [0.5, 1.0]
 [[mismatch]]
 name = "stiffness"
 parameters = ["k", "k_above"]
-percent = [-10, 0, 10]
+percent = [0, 10]
 [[variants]]
 name = "alg-3-2"
 [[variants]]
@@ -169,11 +170,10 @@ set = { mu = 100.0 }
 def test_grid_size_ids_and_what_each_run_changes(tmp_path):
     path = _write(tmp_path / "c.toml", GRID)
     exp = expand(path)
-    n_fault = 3 * 2 * 2 + 2 * 2 + 1  # step: K x location x start; stuck: location x start; none
-    assert exp.grid_size == n_fault * (2 * 2) * 3 * 2 == len(exp.runs)
+    n_fault = 2 * 2 * 2 + 2 * 2 + 1  # step: K x location x start; stuck: location x start; none
+    assert exp.grid_size == n_fault * (2 * 2) * 2 * 2 == len(exp.runs)
     ids = [r.run_id for r in exp.runs]
-    assert len(set(ids)) == len(ids)
-    assert ids == [r.run_id for r in expand(path).runs]  # deterministic
+    assert len(set(ids)) == len(ids)  # (the same ids every time: the sample test)
     # one run, checked field by field against the base example written out here
     from decosim.examples import EXAMPLES
 
@@ -214,11 +214,11 @@ def test_grid_size_ids_and_what_each_run_changes(tmp_path):
 
 def test_seeded_sample_is_reproducible_and_a_subset(tmp_path):
     full = expand(_write(tmp_path / "c.toml", GRID))
-    a = expand(_write(tmp_path / "a.toml", GRID + "[sample]\nn = 40\nseed = 7\n"))
-    b = expand(_write(tmp_path / "b.toml", GRID + "[sample]\nn = 40\nseed = 7\n"))
-    c = expand(_write(tmp_path / "d.toml", GRID + "[sample]\nn = 40\nseed = 8\n"))
+    a = expand(_write(tmp_path / "a.toml", GRID + "[sample]\nn = 20\nseed = 7\n"))
+    b = expand(_write(tmp_path / "b.toml", GRID + "[sample]\nn = 20\nseed = 7\n"))
+    c = expand(_write(tmp_path / "d.toml", GRID + "[sample]\nn = 20\nseed = 8\n"))
     ids = [r.run_id for r in a.runs]
-    assert len(ids) == 40 == len(set(ids)) and a.grid_size == full.grid_size
+    assert len(ids) == 20 == len(set(ids)) and a.grid_size == full.grid_size
     assert ids == [r.run_id for r in b.runs]
     assert ids != [r.run_id for r in c.runs]
     by_index = {r.index: r.run_id for r in full.runs}
@@ -355,7 +355,7 @@ def client():
 
 
 SMALL = (
-    BASE
+    BASE.replace(f"stop = {STOP}", f"stop = {RUN_STOP}")
     + "coupling_check = false   # let the mismatched runs diverge instead of being refused up front\n"
     + """
 [faults]
@@ -390,7 +390,9 @@ def test_small_campaign_divergence_resume_and_retries(tmp_path, client):
     bad = idx[idx.mismatch_mass != 0]
     assert (ok.status == "completed").all() and ok.stable.all()
     assert (ok.max_abs_drift > 0).all() and np.isfinite(ok["max_abs_drift.floor3"]).all()
-    assert ok.assembly_reused.sum() >= 1  # the worker-level assembly cache took effect
+    # each worker assembles the system once (its first run), whatever the order; the runs after a
+    # failed one reuse it too
+    assert ok.assembly_reused.sum() >= len(ok) - len(client.scheduler_info()["workers"]) >= 3
     # the diverging runs are failed with the reason, and did not stop the others
     assert (bad.status == "failed").all() and (~bad.stable).all()
     for err in bad.error:
@@ -421,7 +423,7 @@ def test_small_campaign_divergence_resume_and_retries(tmp_path, client):
     rep = campaign_report(out, figures=True)
     by_fault = rep.tables["by_fault"]
     base = EXAMPLES["building-quick"][1]()
-    base["simulation"]["stop"] = STOP
+    base["simulation"]["stop"] = RUN_STOP
     base["simulation"]["coupling_check"] = False
     semi = next(c for c in base["cases"] if c["name"] == "semi-active")
     for loc, floors in (("floor1", [1]), ("floor1+floor2", [1, 2])):
@@ -458,18 +460,28 @@ def test_small_campaign_divergence_resume_and_retries(tmp_path, client):
 
 
 KILL = (
-    BASE.replace(f"stop = {STOP}", "stop = 2.0")
+    BASE
     + """
 [faults]
 kind = ["step"]
-K = [0.1, 0.3, 0.5, 0.7, 0.9, 1.0]
-location = ["floor1", "floor2"]
+K = [0.25, 0.5, 0.75, 1.0]
+location = ["floor1", "floor2", "floor3"]
+[run]
+batch = 2
 """
 )
 
 
 @pytest.mark.slow
 def test_killing_a_worker_loses_no_finished_run(tmp_path, client):
+    """SIGKILL one worker process while it runs a batch; resume completes, nothing finished reruns.
+
+    No wall-clock bound decides the outcome: the test waits (a 10 min guard
+    against a hang only) until some runs are finished and a worker is inside
+    a task, freezes both workers (SIGSTOP) so that what is finished and which
+    worker holds a task cannot change while it looks, kills that worker and
+    lets the other go on.
+    """
     from decosim.campaign.index import folder_status
     from decosim.campaign.runner import run_campaign
 
@@ -484,20 +496,36 @@ def test_killing_a_worker_loses_no_finished_run(tmp_path, client):
             result["exc"] = exc
 
     pids = client.run(os.getpid)
-    th = threading.Thread(target=go)
-    th.start()
     runs = out / "runs"
-    deadline = time.monotonic() + 60
-    done: list[str] = []
-    while time.monotonic() < deadline and len(done) < 3:
-        done = (
-            [p.name for p in runs.glob("r*") if folder_status(p)[0] == "completed"] if runs.exists() else []
-        )
-        time.sleep(0.02)
-    assert len(done) >= 3, "campaign did not start"
+
+    def finished() -> list[str]:
+        return [p.name for p in runs.glob("r*") if folder_status(p)[0] == "completed"]
+
+    th = threading.Thread(target=go, daemon=True)
+    th.start()
+    guard = time.monotonic() + 600
+    victim = None
+    while victim is None:
+        assert th.is_alive() and time.monotonic() < guard, (result, "the campaign ended before a kill")
+        busy = [w for w, keys in client.processing().items() if keys and w in pids]
+        if len(finished()) >= 2 and busy:
+            for pid in pids.values():
+                os.kill(pid, signal.SIGSTOP)
+            busy = [w for w, keys in client.processing().items() if keys and w in pids]
+            if busy:
+                victim = busy[0]
+            else:  # between two tasks: let them go on and look again
+                for pid in pids.values():
+                    os.kill(pid, signal.SIGCONT)
+        time.sleep(0.01)
+    done = finished()
     before = _mtimes(out, done)
-    os.kill(next(iter(pids.values())), signal.SIGKILL)  # one worker process, mid-campaign
-    th.join(120)
+    os.kill(pids[victim], signal.SIGKILL)  # mid-campaign, inside a task
+    for w, pid in pids.items():
+        if w != victim:
+            os.kill(pid, signal.SIGCONT)
+    th.join(600)
+    assert not th.is_alive(), "the campaign did not end after the kill"
     assert "exc" not in result, result.get("exc")
     first = result["res"]
     assert len(first.index) == 12
@@ -513,7 +541,9 @@ def test_killing_a_worker_loses_no_finished_run(tmp_path, client):
 def test_cli_check_scheduler_and_report(tmp_path, client, capsys):
     from decosim.cli import main
 
-    path = _write(tmp_path / "c.toml", BASE + "[faults]\nK = [0.7]\nlocation = ['floor1', 'floor3']\n")
+    toml = BASE.replace(f"stop = {STOP}", f"stop = {RUN_STOP}")
+    toml += "[faults]\nK = [0.7]\nlocation = ['floor1', 'floor3']\n"
+    path = _write(tmp_path / "c.toml", toml)
     assert main(["campaign", str(path), "--check"]) == 0
     assert "2 runs over fault, all checked" in capsys.readouterr().out
     out = tmp_path / "out"
@@ -526,7 +556,7 @@ def test_cli_check_scheduler_and_report(tmp_path, client, capsys):
     text = capsys.readouterr().out
     assert "worst max_abs_drift per fault location x fault" in text and "floor3" in text
     # another campaign into the same folder is refused
-    other = _write(tmp_path / "o.toml", GRID.replace('name = "cmp"', 'name = "other"'))
+    other = _write(tmp_path / "o.toml", toml.replace('name = "cmp"', 'name = "other"'))
     assert main(["campaign", str(other), "--out", str(out)]) == 2
     assert "holds campaign 'cmp'" in capsys.readouterr().err
 

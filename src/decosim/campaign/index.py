@@ -5,7 +5,9 @@ axis values (``fault_kind``, ``K``, ``location``, ``start``, ``record``,
 ``scale``, ``mismatch_<name>``, ``variant``), ``status`` (``pending``,
 ``completed``, ``failed``), ``attempts``, ``error`` (the last one),
 ``error_type``, ``errors`` (JSON list of every attempt's error), ``seconds``
-(worker wall time of the last attempt), ``worker``, ``stable`` and the run's
+and ``cpu_seconds`` (worker wall and CPU time of the last attempt),
+``assembly_reused`` (the run went on the worker's assembly of an earlier run),
+``worker``, ``stable`` and the run's
 metrics flattened to one row (``<metric>`` over all subsystems and
 ``<metric>.<subsystem>``).
 
@@ -50,6 +52,8 @@ STATUS_COLUMNS = (
     "error_type",
     "errors",
     "seconds",
+    "cpu_seconds",
+    "assembly_reused",
     "worker",
     "stable",
 )

@@ -67,7 +67,10 @@ __all__ = [
 #: How many times Dask may lose a worker while it runs the same task before giving up on it.
 ALLOWED_FAILURES = 3
 
-_INDEX_EVERY = 1.0  # [s] at most one index rewrite per second while runs finish (and one at the end)
+#: [s] While runs finish the index is rewritten at most this often (and at the end): the run
+#: folders are the truth (a resume reads them back), and each rewrite costs the client CPU
+#: that two workers on two cores would otherwise use.
+_INDEX_EVERY = 10.0
 
 
 @dataclass(frozen=True)
@@ -177,7 +180,7 @@ def execute_run(
     from decosim.experiment import run_system
     from decosim.system import parse_system
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = Path(run_dir)
     row: dict[str, Any] = {"run_id": run_id, "worker": f"{socket.gethostname()}:{os.getpid()}"}
     system = None
@@ -208,6 +211,7 @@ def execute_run(
             error_type="InternalError",
         )
     row["seconds"] = time.perf_counter() - t0
+    row["cpu_seconds"] = time.process_time() - c0
     return row
 
 
@@ -348,7 +352,7 @@ class _Index:
 
     def __init__(self, exp: Expansion, out: Path, rows: dict[str, dict[str, Any]]) -> None:
         self.exp, self.path, self.rows = exp, out / INDEX_FILE, rows
-        self._last = 0.0
+        self._last = time.monotonic()
 
     def write(self, force: bool = False) -> pd.DataFrame | None:
         now = time.monotonic()
@@ -384,6 +388,40 @@ def local_cluster(workers: int | None = None) -> tuple[Any, Any]:
     return _connect(None, workers)
 
 
+#: What the local cluster's worker processes import before they start (from one forkserver).
+_PRELOAD = (
+    "distributed",
+    "decosim.experiment",
+    "decosim.design.registry",
+    "decosim.campaign.runner",
+    "decosim.families.building",
+)
+
+
+def _use_forkserver() -> None:
+    """Start worker processes by forking a server that imported the solver stack once.
+
+    With Dask's default (spawn) every worker, and every worker a nanny
+    restarts after a crash, imports numpy, pandas, CasADi, cvxpy and decosim
+    again (seconds each on a loaded machine); forked from a preloaded
+    forkserver they start at once and share those pages. POSIX only; elsewhere
+    the default stays. Sets Dask's ``distributed.worker.multiprocessing-method``
+    for this process (nannies read it again when they restart a worker).
+    """
+    import multiprocessing
+
+    import dask
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():  # pragma: no cover - Windows
+        return
+    dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
+    from distributed.utils import get_mp_context
+
+    ctx = get_mp_context()  # Dask sets its own preload list the first time; ours replaces it
+    with contextlib.suppress(Exception):
+        ctx.set_forkserver_preload(list(_PRELOAD))  # no effect once the server runs (it has them)
+
+
 def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     import dask
     from distributed import Client, LocalCluster
@@ -394,6 +432,7 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
         except (OSError, TimeoutError) as exc:
             raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from exc
     n = workers or max(1, (os.cpu_count() or 1))
+    _use_forkserver()
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
         cluster = LocalCluster(
             n_workers=n,
@@ -550,9 +589,9 @@ def _execute_all(
     except BaseException:
         for fut in futures:
             fut.cancel()
+        index.write(force=True)  # what finished so far (the caller writes the final index otherwise)
         raise
     finally:
-        index.write(force=True)
         if bar is not None:
             bar.close()
         if own_client:
