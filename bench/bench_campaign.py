@@ -17,14 +17,18 @@ What it measures (3-floor building of thesis section 3.4, El Centro, short runs)
    ``--repeat`` alternates the two (1, 2, 1, 2, ...) on fresh clusters and
    reports every pair and the best of each, with the load average beside them
    (the machine may be shared);
-3. *overhead* of the machinery per run: (wall time per run with 1 worker) -
+3. *machine ceiling*: the bare reused-assembly loop in 1 process and in 2
+   processes at once, without Dask: the 2-process speed-up this machine
+   allows for this work (below 2 where the two CPUs share a physical core,
+   caches or memory bandwidth);
+4. *overhead* of the machinery per run: (wall time per run with 1 worker) -
    (bare reused-assembly run time), split into the part inside the worker's
    task (task time - bare) and the part outside it (scheduling, result transfer,
    the client's index rewrites); the client's own CPU time per run; and the
    Amdahl bound the serial part allows: with ``w`` the task time and ``c`` the
    wall time per run outside the tasks (1 worker), 2 workers can at best reach
    ``(w + c) / (w / 2 + c)``;
-4. a 200-run campaign (a seeded sample of faults x records x stiffness mismatch)
+5. a 200-run campaign (a seeded sample of faults x records x stiffness mismatch)
    on 2 workers completes.
 
 The worker processes are started from a forkserver (``decosim.campaign.runner``),
@@ -105,6 +109,44 @@ def bare(exp, tmp: Path) -> tuple[float, float]:
     return fresh, reused
 
 
+def _bare_loop(args: tuple[list, str, object]) -> float:
+    """In a fresh process: seconds per run of ``runs`` on one reused assembly, after a barrier."""
+    tables, folder, barrier = args
+    from decosim.assembly import assemble
+    from decosim.experiment import run_system
+    from decosim.system import parse_system
+
+    systems = [parse_system(t) for t in tables]
+    with assemble(systems[0]) as asm:
+        run_system(systems[0], Path(folder) / "warm", figures=False, progress=False, assembly=asm)
+        barrier.wait()
+        t = time.perf_counter()
+        for i, s in enumerate(systems):
+            run_system(s, Path(folder) / f"r{i}", figures=False, progress=False, assembly=asm)
+        return (time.perf_counter() - t) / len(systems)
+
+
+def machine_ceiling(exp, tmp: Path) -> float:
+    """2-process speed-up of the bare reused-assembly loop, no Dask: what this machine allows.
+
+    The same loop in 1 process, then in 2 processes at once (each all runs);
+    ``2 * t1 / t2`` is the most any 2-worker campaign can reach here (cores
+    that are hyperthreads of one physical core, or shared caches and memory
+    bandwidth, show up as a ceiling below 2).
+    """
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    tables = [dict(r.table) for r in exp.runs]
+    times = {}
+    for n in (1, 2):
+        barrier = ctx.Manager().Barrier(n)
+        with ctx.Pool(n) as pool:
+            args = [(tables, str(tmp / f"ceiling-{n}-{i}"), barrier) for i in range(n)]
+            times[n] = max(pool.map(_bare_loop, args))
+    return 2 * times[1] / times[2]
+
+
 def _load() -> float:
     return os.getloadavg()[0]
 
@@ -162,6 +204,9 @@ def main() -> None:
         lb = (l0 + _load()) / 2
         print(f"bare run_system, fresh assembly : {t_fresh * 1e3:8.1f} ms/run  (load {lb:.1f})")
         print(f"bare run_system, reused assembly: {t_bare * 1e3:8.1f} ms/run  ({1 / t_bare:6.2f} runs/s)")
+        l0 = _load()
+        ceiling = machine_ceiling(exp, tmp)
+        print(f"machine ceiling, 2 bare processes: {ceiling:6.2f}x  (no Dask; load {(l0 + _load()) / 2:.1f})")
         ones, twos = [], []
         for r in range(args.repeat):
             one = on_cluster(exp, tmp, 1, f"w1-{r}")
@@ -192,6 +237,7 @@ def main() -> None:
             f" {two['client_cpu'] / n * ms:.1f} ms/run (2 workers)",
             f"  vs bare run time    : {t_bare * ms:8.1f} ms (reused assembly), {t_fresh * ms:.1f} ms (fresh)",
             f"Amdahl bound for 2 workers: {(w + c) / (w / 2 + c):8.2f}x  (serial {c / (w + c):.1%} of a run)",
+            f"  with the machine ceiling: {(w + c) / (w / ceiling + c):8.2f}x  (tasks {ceiling:.2f}x on 2)",
         ]
         print("\n".join(lines))
         if not args.skip_200:
