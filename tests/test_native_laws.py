@@ -235,6 +235,25 @@ def test_auto_falls_back_with_the_reason_logged_and_native_names_the_unit(loops,
     assert m.last_engine == "native"
 
 
+class _PostProcessed(SymbolicUnit):
+    """Python behaviour beyond the law (outputs doubled): must not run natively."""
+
+    def get_outputs(self):
+        return 2.0 * super().get_outputs()
+
+
+def test_a_symbolic_unit_with_its_own_python_behaviour_stays_in_python(loops, native_calls) -> None:
+    units, conns = loops["pendula"]
+    c2 = next(u for u in units if u.name == "c2")
+    swapped = [_PostProcessed("c2", c2.law) if u is c2 else u for u in units]
+    with pytest.raises(ConfigError, match=r"unit 'c2': _PostProcessed overrides get_outputs"):
+        Master(swapped, conns, H, engine="native").run(0.05)
+    m = Master(swapped, conns, H, engine="auto")
+    res = m.run(0.05)
+    assert m.last_engine == "python" and native_calls == []
+    assert np.max(np.abs(res["c2.u"])) > 0
+
+
 def test_law_library_is_cached_by_content(loops) -> None:
     units, _ = loops["pendula"]
     law = next(u for u in units if u.name == "c2").law

@@ -263,6 +263,10 @@ class LawBuilder:
         )
 
 
+#: Methods whose Python behaviour the native engine replaces by the law's C.
+_RUNTIME = ("set_inputs", "get_outputs", "output", "update", "do_step")
+
+
 def _view(a: np.ndarray) -> memoryview:
     return memoryview(a)
 
@@ -339,10 +343,18 @@ class SymbolicUnit(PythonUnit):
         Returns a :class:`~decosim.engine.protocol.NativeLaw`: the kernel runs the
         law's generated C on ``self.xc`` and ``self.u`` in place (they are the
         arrays the CasADi buffers of the Python evaluation are bound to, never
-        reallocated), and ``finish`` sets the unit's time afterwards.
+        reallocated), and ``finish`` sets the unit's time afterwards. A subclass
+        that overrides how the unit is stepped or read (``set_inputs``,
+        ``get_outputs``, ``output``, ``update``, ``do_step``) gets a reason
+        instead, so its Python behaviour is never silently replaced by the
+        law's; overriding ``initialize`` (a start state in ``self.xc``) is fine.
         """
         from decosim.engine.protocol import NativeLaw
 
+        cls = type(self)
+        changed = [m for m in _RUNTIME if getattr(cls, m) is not getattr(SymbolicUnit, m)]
+        if changed:  # Python behaviour beyond the law: the kernel would not run it
+            return f"{cls.__name__} overrides {', '.join(changed)} (the native engine runs the law only)"
         return NativeLaw(self.law, self.xc, self.u, self._native_finish)
 
     def _native_finish(self, t: float) -> None:

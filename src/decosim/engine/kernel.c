@@ -64,7 +64,8 @@ typedef struct {
     double **res;
     long long *iw;
     double *w;
-    double ut; /* the unit's time: t0, then t + h after each step from t */
+    double ut;     /* the unit's time: t0, then t + h after each step from t */
+    int32_t dirty; /* inputs or state changed since the outputs were last computed */
 } unit_t;
 
 typedef struct {
@@ -160,6 +161,7 @@ static int set_inputs(plan_t *p, int32_t idx)
         }
     } else if (u->kind == KIND_LAW) {
         for (int32_t i = 0; i < u->in_n; i++) u->x[u->pos[i]] = p->buf[u->in_start + i];
+        u->dirty = 1;
     }
     return 0;
 }
@@ -205,7 +207,9 @@ static int get_outputs(plan_t *p, int32_t idx)
         if (st > fmi2Warning) FAIL(ERR_GETREAL, idx, st);
     } else if (u->kind == KIND_RECORD) {
         y[0] = u->table[u->rec_k];
-    } else { /* law: the outputs go straight into the value buffer */
+    } else if (u->dirty) { /* law: the outputs go straight into the value buffer; a clean
+                            * law's outputs are still there (only get_outputs writes them) */
+        u->dirty = 0;
         u->arg[0] = &u->ut;
         u->arg[1] = u->xc;
         u->arg[2] = u->x;
@@ -235,6 +239,7 @@ static int do_step(plan_t *p, int32_t idx, double t)
         if (u->upd_fn(u->arg, u->res, u->iw, u->w, 0)) FAIL(ERR_LAW, idx, 0);
         memcpy(u->xc, u->xn, (size_t)u->n_xc * sizeof(double));
         u->ut = t + p->h;
+        u->dirty = 1;
     }
     return 0;
 }

@@ -124,6 +124,7 @@ class _Unit(ct.Structure):
         ("iw", _p),
         ("w", _p),
         ("ut", _f64),
+        ("dirty", _i32),
     ]
 
 
@@ -477,6 +478,7 @@ def _unit_struct(cu: _Unit, up: UnitPlan, plan: RunPlan, d: Descriptor, keep: li
         cu.iw = _arr(np.zeros(lib.sz_iw), np.int64, keep)
         cu.w = _arr(np.zeros(lib.sz_w), np.float64, keep)
         cu.ut = plan.t0
+        cu.dirty = 1
 
 
 def run(
