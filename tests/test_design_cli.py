@@ -14,8 +14,9 @@ from decosim.examples import EXAMPLES, example
 from decosim.system import load_system
 
 
-@pytest.mark.parametrize("name", sorted(EXAMPLES))
+@pytest.mark.parametrize("name", sorted(n for n in EXAMPLES if n.startswith("building-")))
 def test_example_designs_are_stable_with_the_real_interconnections(name: str, floor_fmu) -> None:
+    """The ISMC (chapter 3) examples; chapters 4-7 have their own tests."""
     system = example(name)
     algs = {c.options.get("design", "3-2") for c in system.components if c.type == "ismc"}
     assert algs, "every example has controllers"

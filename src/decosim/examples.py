@@ -70,6 +70,34 @@ EXAMPLES: dict[str, tuple[str, Callable[[], dict[str, Any]]]] = {
 }
 
 
+def _generator_aoismc() -> dict[str, Any]:
+    """Section 5.4.2 (:func:`decosim.families.generator.generator_system`)."""
+    from decosim.families.generator import generator_system
+
+    return generator_system(name="generator-aoismc")
+
+
+def _pendula_dynamic() -> dict[str, Any]:
+    """Section 6.4.2 (:func:`decosim.families.pendula.pendula_system`)."""
+    from decosim.families.pendula import pendula_system
+
+    return pendula_system(name="pendula-dynamic")
+
+
+EXAMPLES["generator-aoismc"] = (
+    "single machine on an infinite bus of thesis section 5.4 (two FMUs per loop): OISMC (Eq. 5-25) "
+    "and AOISMC (Eqs. 5-13 ... 5-15, 5-23, 5-24) side by side, 10 s; uncontrolled, no fault, 50 % "
+    "and 70 % faults, failure of subsystem 2's actuator (readings R5.1-R5.5 in the printed table)",
+    _generator_aoismc,
+)
+EXAMPLES["pendula-dynamic"] = (
+    "two spring-coupled inverted pendula of thesis section 6.4: dynamic output feedback (printed "
+    "controllers) + OISMC with the printed mu = 0.05 and with mu = 5, 15 s; uncontrolled, no fault, "
+    "60 % in each, 50 % and 60 % in both (readings R6.1-R6.7 in the printed table)",
+    _pendula_dynamic,
+)
+
+
 def _quick() -> dict[str, Any]:
     table = _thesis(stop=10.0, name="building-quick")
     keep = {"no damper", "passive", "semi-active", "70% fault floor 1"}

@@ -26,7 +26,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from decosim.errors import ConfigError, DecosimError, OutputError, RunInterrupted, SimulationError
+from decosim.errors import (
+    ConfigError,
+    DecosimError,
+    DivergenceError,
+    OutputError,
+    RunInterrupted,
+    SimulationError,
+)
 from decosim.rundir import (
     ParquetRecorder,
     RunFolder,
@@ -478,6 +485,14 @@ def _run(
                 folder.cleanup_tmp()
                 folder.finish("interrupted", f"interrupted in case {case.name!r}", _since(t_start))
                 raise _interrupted(stop, f"in case {case.name!r}") from None
+            if isinstance(error, SimulationError) and (system.meta or {}).get("continue_after_divergence"):
+                # a diverging case (DivergenceError, or an FMU whose states overflowed and that
+                # reports an error) is kept with its rows so far; the family reports it beside
+                # the other cases, which still run
+                what = "diverged" if isinstance(error, DivergenceError) else "failed"
+                folder.case(case.name, status="failed", error=str(error), **entry)
+                log(f"decosim: {error}; the case {what}, continuing with the other cases")
+                continue
             folder.case(case.name, status="failed", error=str(error), **entry)
             folder.finish("failed", str(error), _since(t_start))
             raise error

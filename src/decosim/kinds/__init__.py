@@ -27,6 +27,9 @@ _MODULES = (
     "decosim.kinds.record",
     "decosim.kinds.ismc",
     "decosim.kinds.pmi_observer",
+    "decosim.kinds.sof_oismc",
+    "decosim.kinds.aoismc",
+    "decosim.kinds.dof_oismc",
 )
 
 #: ``type`` tag -> :class:`Kind`.

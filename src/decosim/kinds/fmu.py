@@ -102,6 +102,7 @@ def linearize_plant(
     states: Sequence[str],
     inputs: Mapping[str, Sequence[str]],
     parameters: Mapping[str, Any],
+    outputs: Sequence[str] = (),
 ) -> tuple[Any, Any]:
     """The plant FMU a controller or observer is designed for, and its own linearisation.
 
@@ -109,7 +110,8 @@ def linearize_plant(
     outputs and each field of ``inputs`` (``{"input": [...], "disturbance": [...]}``)
     names its inputs, and the linearisation ``parameters``; then linearises it
     (:meth:`~decosim.fmu_unit.FmuUnit.linearize`, port-mapped names) with errors
-    naming ``where``.
+    naming ``where``. ``outputs`` (plant outputs, field ``outputs``) give the
+    model's ``C``, ``D`` (output-feedback kinds).
 
     Returns
     -------
@@ -123,6 +125,8 @@ def linearize_plant(
     if not isinstance(plant, FmuUnit):
         raise ConfigError(f"{where}.plant: expected an fmu component, got {plant_name!r}")
     fields = [("states", states, plant.outputs, "outputs")]
+    if outputs:
+        fields.append(("outputs", outputs, plant.outputs, "outputs"))
     fields += [(name, names, plant.inputs, "inputs") for name, names in inputs.items()]
     for fld, names, ports, what in fields:
         for n in names:
@@ -134,7 +138,7 @@ def linearize_plant(
     plant.check_parameters(parameters, f"{where}.linearize_parameters")
     every_input = [n for names in inputs.values() for n in names]
     try:
-        lm = plant.linearize(states=states, inputs=every_input, parameters=parameters)
+        lm = plant.linearize(states=states, inputs=every_input, outputs=outputs, parameters=parameters)
     except (ConfigError, FmuError) as exc:  # name the system file and the component
         kind = ConfigError if isinstance(exc, ConfigError) else FmuError
         raise kind(f"{where}.plant: linearising {plant.name}: {exc}") from exc
