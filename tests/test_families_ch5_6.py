@@ -240,9 +240,12 @@ def test_generator_oismc_and_aoismc_loops_match_the_monolithic_model() -> None:
     # adapts below its caps. Caps: test_aoismc_gains_rise_under_a_fault_and_stay_bounded.
     fixed = {"mu0_init": 5.0, "mu1_init": 0.0, "q0": 0.0, "q1": 0.0}
     next(c for c in table["components"] if c["name"] == "aoismc1_a").update(fixed)
-    _, res = run_cases(parse_system(table))
+    asm, res = run_cases(parse_system(table))
     r = res["70% fault both"]
     s1, s2 = generator_subsystems()
+    for name in ("sof_oismc2_o", "aoismc2_a"):  # the turbine FMU's own linearisation = Eq. 5-63
+        for k in ("A", "B", "C"):
+            np.testing.assert_allclose(asm.designs[name][k], getattr(s2, k), rtol=1e-9, atol=1e-12)
     rhs = _generator_rhs()
     x0 = [0.7105, 0.0, 5.604, 0.8, 0.8, 2.645]
     for sfx, kind in (("o", "sof_oismc"), ("a", "aoismc")):
@@ -454,3 +457,47 @@ def test_examples_are_registered_with_their_families() -> None:
 
     assert family_of(pendula_system()["meta"]).name == "pendula"
     assert family_of({"family": "generator"}).name == "generator"
+
+
+# --------------------------------------------------------------------------- engines
+def _short(table: dict, stop: float, cases: list[str]) -> dict:
+    """An example's table cut to ``stop`` and ``cases``, its faults moved to ``stop / 2``."""
+    table["simulation"]["stop"] = stop
+    table["cases"] = [c for c in table["cases"] if c["name"] in cases]
+    for c in table["cases"]:
+        for f in c.get("faults", []):
+            f["start"] = stop / 2
+    return table
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("name", "cases"),
+    [
+        ("generator-aoismc", ["uncontrolled", "70% fault both", "failure sub 2"]),
+        ("pendula-dynamic", ["no fault", "60% fault both"]),
+    ],
+)
+def test_example_runs_on_the_native_engine_and_agrees_with_python(name: str, cases: list[str]) -> None:
+    """Contract 2: the example on both engines, 0.3 s with faults from 0.15 s; every
+    recorded signal agrees to 1e-12 (relative to its scale), and the native engine ran."""
+    from decosim.examples import EXAMPLES
+    from decosim.master import Master
+
+    system = parse_system(_short(EXAMPLES[name][1](), 0.3, cases))
+    from decosim.assembly import assemble
+
+    out = {}
+    for engine in ("python", "native"):
+        asm = assemble(system)
+        with Master(asm.units, system.connections, system.step, system.scheme, system.record, system.inputs,
+                    engine=engine) as m:  # fmt: skip
+            out[engine] = {c.name: m.run(system.stop, c, system.faults) for c in system.cases}
+            assert m.last_engine == engine
+    for case in cases:
+        py, nat = out["python"][case], out["native"][case]
+        assert py.names == nat.names
+        for col in py.names:
+            a, b = py[col], nat[col]
+            scale = max(float(np.nanmax(np.abs(a))), 1.0)
+            assert np.allclose(a, b, rtol=0, atol=1e-12 * scale, equal_nan=True), (case, col)

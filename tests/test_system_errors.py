@@ -579,7 +579,8 @@ def test_mu_bounds_table_is_checked(tmp_path: Path) -> None:
         (("components", 3, "beta"), 0.0, "components[3] (ctrl1).beta: expected a number > 0"),
         (("components", 3, "interconnections"), "knwon", "expected 'unknown' or 'known', got 'knwon'"),
         (("components", 3, "type"), "ismcc", "components[3] (ctrl1).type: expected one of 'fmu', 'record', "
-         "'ismc', 'pmi_observer', got 'ismcc' (did you mean 'ismc'?)"),
+         "'ismc', 'pmi_observer', "),  # ... every registered kind, then "got 'ismcc' (did you mean 'ismc'?)"
+        (("components", 3, "type"), "ismcc", "got 'ismcc' (did you mean 'ismc'?)"),
         (("components", 3, "gains"), [[1.0, 2.0]], "components[3] (ctrl1).gains: expected one of design, "
          "gains or gains_from, got design and gains"),
         (("components", 1, "parameters", "damper_mode"), [2], "parameters.damper_mode: expected a number, "

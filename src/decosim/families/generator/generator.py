@@ -17,9 +17,12 @@ one plant cannot be switched between controllers per case).
 Readings chosen (thesis-readings.md and this family's):
 
 * R5.1/R5.2 in the FMUs (Table 5-2 as printed; ``a22`` at (2, 2); ``z_2`` from
-  Eq. 5-59). The FMUs contain the non-linear :math:`W_1`, so the controllers
-  get the printed nominal ``A_i, B_i, C_i`` of Eqs. 5-62/5-63
-  (:func:`decosim.design.output_feedback.generator_subsystems`) as ``model``.
+  Eq. 5-59). The electrical FMU contains the non-linear :math:`W_1`, so its
+  controller gets the printed nominal ``A_1, B_1, C_1`` of Eq. 5-62
+  (:func:`decosim.design.output_feedback.generator_subsystems`) as ``model``;
+  the turbine is linear in its own states (:math:`a_{61} \sin x_{11}` is an
+  interconnection), so its controller is designed on the turbine FMU's own
+  linearisation, which equals the printed ``A_2, B_2, C_2``.
 * R5.3, gains: ``K_1`` by Algorithm 5-2 on the controllable part of
   ``(A_1, B_1)`` (``x13, x14``; no static gain stabilises the rest),
   :func:`decosim.design.output_feedback.design_generator`, given in the table;
@@ -189,7 +192,7 @@ def generator_system(
     bad = [lb for lb in loops if lb not in LOOPS]
     if bad or not loops:
         raise ConfigError(f"generator_system: loops must be some of {list(LOOPS)}, got {list(loops)!r}")
-    s1, s2 = generator_subsystems()
+    s1 = generator_subsystems()[0]
     K1, sub2 = generator_gains(gains)
     comps: list[dict[str, Any]] = []
     conns: list[dict[str, str]] = []
@@ -215,9 +218,9 @@ def generator_system(
             {"name": c1, **common, "plant": elec, "outputs": ["y1", "y2"], "K": K1,
              "model": {"A": s1.A.tolist(), "B": s1.B.tolist(), "C": s1.C.tolist()}, **extra[0]}
         )  # fmt: skip
-        comps.append(
-            {"name": c2, **common, "plant": turb, "outputs": ["y"], **sub2, "sliding_c": sliding_c,
-             "model": {"A": s2.A.tolist(), "B": s2.B.tolist(), "C": s2.C.tolist()}, **extra[1]}
+        comps.append(  # subsystem 2 is linear in its own states: the FMU's own linearisation
+            {"name": c2, **common, "plant": turb, "outputs": ["y"], "states": ["T_m", "lambda_fq"], **sub2,
+             "sliding_c": sliding_c, **extra[1]}
         )  # fmt: skip
         conns += [
             {"from": f"{turb}.T_m", "to": f"{elec}.T_m"},
