@@ -297,3 +297,28 @@ def test_run_json_says_which_engine_ran(tmp_path) -> None:
         (case,) = info["cases"].values()
         assert case["engine"] == ("native" if engine == "auto" else "python"), case
         assert case["engine_note"] is None
+
+
+def test_a_law_whose_c_does_not_build_keeps_auto_in_python(loops, native_calls, monkeypatch) -> None:
+    """The compiler's failure is the reason: auto runs Python, native refuses and says so."""
+    units, conns = loops["pendula"]
+    c2 = next(u for u in units if u.name == "c2")
+    fresh = SymbolicUnit("c2", ismc_law(
+        IsmcParameters(A=[[0, 1], [0.75, 0]], B=[[0.0], [2.0]], k=[[-4.0, -3.0]], mu0=1.0, beta=0.05),
+        ("theta", "omega"),
+    ))  # fmt: skip
+    swapped = [fresh if u is c2 else u for u in units]
+    real = native._compile_cached
+
+    def broken(stem, *args, **kw):
+        if stem == "law":
+            raise RuntimeError("the C compiler 'gcc' failed (test)")
+        return real(stem, *args, **kw)
+
+    monkeypatch.setattr(native, "_compile_cached", broken)
+    m = Master(swapped, conns, H, engine="auto")
+    m.run(0.02)
+    assert m.last_engine == "python" and native_calls == []
+    assert "unit 'c2': the generated C of law 'ismc' does not build" in m.last_engine_note
+    with pytest.raises(ConfigError, match=r"engine 'native'.*does not build.*failed \(test\)"):
+        Master(swapped, conns, H, engine="native").run(0.02)

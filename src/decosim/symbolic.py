@@ -367,7 +367,7 @@ class SymbolicUnit(PythonUnit):
 
 
 # ---------------------------------------------------------------------------
-# loading generated C (used by tests and by the native engine)
+# loading generated C (tests; the native engine builds and caches its own: engine.native.law_library)
 # ---------------------------------------------------------------------------
 class CompiledLaw:
     """The two generated C functions of a law, loaded with :mod:`ctypes`.
