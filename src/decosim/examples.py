@@ -67,6 +67,13 @@ EXAMPLES: dict[str, tuple[str, Callable[[], dict[str, Any]]]] = {
         "Table 3-1's -150 ... 150 N row",
         lambda: _printed("3-6", "building-3-6-printed"),
     ),
+    "building-two-level": (
+        "the 3-floor building of thesis section 2.7.3 (one FMU per floor, linear actuators, El Centro "
+        "1940 NS, 30 s): no control, centralised H-inf output feedback (LMI), two-level local LQR + "
+        "coordinator; the section 2.7.3.2 actuator scenario on floors 1-3, coordinator failure, -10 % "
+        "mismatch, plug and play (Figs. 2-13 ... 2-25)",
+        lambda: _two_level(),
+    ),
 }
 
 
@@ -96,6 +103,11 @@ EXAMPLES["pendula-dynamic"] = (
     "60 % in each, 50 % and 60 % in both (readings R6.1-R6.7 in the printed table)",
     _pendula_dynamic,
 )
+
+def _two_level() -> dict[str, Any]:
+    from decosim.families.two_level import ch2_building
+
+    return ch2_building()
 
 
 def _quick() -> dict[str, Any]:

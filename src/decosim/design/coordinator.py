@@ -50,11 +50,14 @@ __all__ = [
     "alg_2",
     "building_from_parameters",
     "building_subsystems",
+    "chain_model",
     "compensation_matrices",
     "compensation_rhs",
+    "drift_transform",
     "hinf_state_feedback",
     "riccati_finite_horizon",
     "solve_compensation",
+    "two_level_gains",
 ]
 
 
@@ -520,6 +523,116 @@ def hinf_state_feedback(
         closed_loop_eigs=eigs,
         info={},
     )
+
+
+# --------------------------------------------------------------------------
+# the building as a chain of storeys (runtime design, section 2.7.3)
+# --------------------------------------------------------------------------
+def drift_transform(n_floors: int) -> np.ndarray:
+    """``Lambda`` of Eq. 2-37 for the interleaved order ``[Z_1, Z_1', Z_2, Z_2', …]``.
+
+    ``x = Lambda s`` gives ``[Z_1, Z_1', Z_2 - Z_1, Z_2' - Z_1', …]``.
+    """
+    n = 2 * int(n_floors)
+    return np.eye(n) - np.eye(n, k=-2)
+
+
+def chain_model(floors: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The building of Eqs. 2-34 … 2-39 assembled from each storey's own linearisation.
+
+    Parameters
+    ----------
+    floors : sequence of mapping, bottom to top
+        Per storey: ``A`` (2 x 2, over its ``x``, ``v`` relative to the ground),
+        ``B_below`` / ``B_above`` (2 x 2, the columns of ``x_below, v_below`` /
+        ``x_above, v_above``), ``B_f_above`` (2 x 1, the force of the storey
+        above), ``B_u`` (2 x 1, its own actuator), ``E`` (2 x 1, ground
+        acceleration), ``C_f`` (1 x 2) and ``D_f`` (1 x 1): its actuator force
+        ``f = C_f [x; v] + D_f u`` (for the linear actuator ``f = u``).
+
+    Returns
+    -------
+    dict
+        ``Az, Bz, Ez`` in the interleaved ground-relative coordinates ``s`` and
+        ``A, B, E`` in the drift coordinates of Eq. 2-37 (``x = Lambda s``,
+        Eq. 2-39), plus ``Lambda``.
+    """
+    N = len(floors)
+    if N == 0:
+        raise ConfigError("chain_model: no floors")
+    Az = np.zeros((2 * N, 2 * N))
+    Bz = np.zeros((2 * N, N))
+    Ez = np.zeros((2 * N, 1))
+    for i, fl in enumerate(floors):
+        r = slice(2 * i, 2 * i + 2)
+        Az[r, r] += fl["A"]
+        Bz[r, i] += np.ravel(fl["B_u"])
+        Ez[r, 0] += np.ravel(fl["E"])
+        if i > 0:
+            Az[r, 2 * i - 2 : 2 * i] += fl["B_below"]
+        if i + 1 < N:
+            up = floors[i + 1]
+            bf = np.reshape(fl["B_f_above"], (2, 1))
+            Az[r, 2 * i + 2 : 2 * i + 4] += fl["B_above"] + bf @ np.reshape(up["C_f"], (1, 2))
+            Bz[r, i + 1] += np.ravel(bf * float(np.ravel(up["D_f"])[0]))
+    Lam = drift_transform(N)
+    Li = np.linalg.inv(Lam)
+    return {"Az": Az, "Bz": Bz, "Ez": Ez, "A": Lam @ Az @ Li, "B": Lam @ Bz, "E": Lam @ Ez, "Lambda": Lam}
+
+
+def two_level_gains(
+    A: np.ndarray, B: np.ndarray, Q: Sequence[np.ndarray], R: Sequence[np.ndarray]
+) -> dict[str, Any]:
+    """Local gains (Eq. 2-54) and the coordinator's map (Eqs. 2-57, 2-58) for a chain of 2-state storeys.
+
+    Decomposition 2-60 … 2-63: ``A_i`` the diagonal 2 x 2 blocks of the drift
+    model ``A``, ``L_ij`` its off-diagonal blocks, ``B_i`` the diagonal blocks
+    of ``B`` (the ``B_ij u_j`` couplings are not part of 2-42, so not of the
+    design). Reading R2.3 (steady state of the interaction-prediction
+    coordinator): with the ARE solutions ``K_i`` of 2-54 and ``P`` of the
+    aggregate problem ``(A, diag(B_i), diag(Q_i), diag(R_i))``,
+    ``S = (P - K_d) x`` solves Eq. 2-57 identically along the closed loop (the
+    coordinator's fixed point, tested in tests/test_design_ch2.py), so the
+    coordinator sends ``comp = diag(R_i^-1 B_i^T) (P - K_d) x``.
+
+    Returns
+    -------
+    dict
+        ``K`` (list of ``K_i``), ``K_x`` (list of ``R_i^-1 B_i^T K_i``), ``P``,
+        ``M = P - K_d``, ``G_drift`` (``N x 2N``, acting on drift coordinates)
+        and ``design`` (the :func:`alg_2` results, which hold ``Phi``, ``Psi``).
+    """
+    N = B.shape[1]
+    subs = [
+        SubsystemModel(str(i + 1), A[2 * i : 2 * i + 2, 2 * i : 2 * i + 2], B[2 * i : 2 * i + 2, i : i + 1])
+        for i in range(N)
+    ]
+    L = {
+        (i, j): A[2 * i : 2 * i + 2, 2 * j : 2 * j + 2]
+        for i in range(N)
+        for j in range(N)
+        if i != j and np.any(A[2 * i : 2 * i + 2, 2 * j : 2 * j + 2] != 0)
+    }
+    design = alg_2(subs, L=L, Q_i=list(Q), R_i=list(R))
+    Bd = sla.block_diag(*[s.B for s in subs])
+    Qd = sla.block_diag(*[d.info["Q"] for d in design])
+    Rd = sla.block_diag(*[d.info["R"] for d in design])
+    try:
+        P = sla.solve_continuous_are(A, Bd, Qd, Rd)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ConfigError(f"two-level design: no stabilising solution of the aggregate ARE ({exc})") from exc
+    P = 0.5 * (P + P.T)
+    Kd = sla.block_diag(*[d.gains["K"] for d in design])
+    M = P - Kd
+    G = sla.block_diag(*[d.gains["K_S"] for d in design]) @ M
+    return {
+        "K": [d.gains["K"] for d in design],
+        "K_x": [d.gains["K_x"] for d in design],
+        "P": P,
+        "M": M,
+        "G_drift": G,
+        "design": design,
+    }
 
 
 ALGORITHMS: dict[str, Callable[..., Any]] = {"2": alg_2}

@@ -30,6 +30,10 @@ _MODULES = (
     "decosim.kinds.sof_oismc",
     "decosim.kinds.aoismc",
     "decosim.kinds.dof_oismc",
+    "decosim.kinds.lqr_local",
+    "decosim.kinds.coordinator",
+    "decosim.kinds.hinf",
+    "decosim.kinds.sum",
 )
 
 #: ``type`` tag -> :class:`Kind`.

@@ -1,0 +1,62 @@
+"""The chapter 2 family: the section 2.7.3 building under two-level hierarchical and H-infinity control.
+
+- :mod:`.system`: system tables (the example ``building-two-level`` and the same
+  controllers on any generated building), readings R2.1 … R2.5;
+- :mod:`.report`: metrics per case and storey, the figures analogous to
+  Figs. 2-13 … 2-25 and the printed table (thesis claims beside our runs).
+
+Importing the package registers the family ``"two_level"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from decosim.families.two_level.system import (
+    CH2_FLOORS,
+    LINEAR_ACTUATOR,
+    add_two_level,
+    ch2_building,
+    scenario_2732,
+)
+from decosim.family import register_family
+
+__all__ = [
+    "CH2_FLOORS",
+    "LINEAR_ACTUATOR",
+    "TwoLevelFamily",
+    "add_two_level",
+    "ch2_building",
+    "scenario_2732",
+]
+
+
+class TwoLevelFamily:
+    """The :class:`decosim.family.Family` of the chapter 2 runs."""
+
+    name = "two_level"
+
+    def metrics(self, run: Any) -> Any:
+        """Peak and RMS drift, peak displacement and force per case and storey."""
+        from decosim.families.two_level.report import compute_metrics
+
+        return compute_metrics(run)
+
+    def figures(
+        self, run: Any, metrics: Any, out: Path, progress: Callable[[str], None] | None = None
+    ) -> list[Path]:
+        """Figures 2-13 … 2-25 (as far as the run has the cases)."""
+        from decosim.families.two_level.report import figures
+
+        return figures(run, metrics, out, progress)
+
+    def table(self, metrics: Any) -> str:
+        """Thesis statements beside our numbers."""
+        from decosim.families.two_level.report import table
+
+        return table(metrics)
+
+
+register_family("two_level", TwoLevelFamily)
