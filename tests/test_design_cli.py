@@ -13,8 +13,11 @@ from decosim.design_cli import design_system
 from decosim.examples import EXAMPLES, example
 from decosim.system import load_system
 
+#: the chapter 3 examples (ISMC on the MR-damper building); other chapters test their own loops
+CH3_EXAMPLES = sorted(n for n in EXAMPLES if n.startswith("building-") and n != "building-two-level")
 
-@pytest.mark.parametrize("name", sorted(n for n in EXAMPLES if n.startswith("building-")))
+
+@pytest.mark.parametrize("name", CH3_EXAMPLES)
 def test_example_designs_are_stable_with_the_real_interconnections(name: str, floor_fmu) -> None:
     """The ISMC (chapter 3) examples; chapters 4-7 have their own tests."""
     system = example(name)

@@ -29,7 +29,6 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
 from _runs import run_cases
-from decosim.assembly import assemble
 from decosim.families.two_level import ch2_building
 from decosim.records import builtin_record
 from decosim.system import parse_system
@@ -100,9 +99,16 @@ def drift_model(M: np.ndarray, K: np.ndarray, C: np.ndarray) -> tuple[np.ndarray
     return T @ Az @ np.linalg.inv(T), T @ Bz, T @ Ez
 
 
-def ground(t: np.ndarray | float) -> np.ndarray:
+@functools.lru_cache(maxsize=1)
+def _record() -> tuple[np.ndarray, np.ndarray]:
     rec = builtin_record("elcentro-1940-ns")
-    return np.interp(t, rec.time, rec.values, right=0.0)
+    return np.asarray(rec.time, float), np.asarray(rec.values, float)
+
+
+def ground(t: np.ndarray | float) -> np.ndarray:
+    """The ground acceleration, linearly interpolated (as the master feeds it to the floors)."""
+    tr, vr = _record()
+    return np.interp(t, tr, vr, right=0.0)
 
 
 def open_loop(A: np.ndarray, E: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -183,8 +189,7 @@ def test_fmu_chain_is_the_printed_building():
     exactly, and Eq. 2-59 to its printed digits; E is the printed E."""
     from decosim.kinds.lqr_local import floor_chain
 
-    table = ch2_building(stop=1.0, cases="basic")
-    asm = assemble(parse_system(table))
+    table, asm, _ = _runs()
     model = floor_chain("test", ["floor1", "floor2", "floor3"], {u.name: u for u in asm.units})
     A, B, E = drift_model(M_PRINTED, K_PRINTED, C_PRINTED)
     np.testing.assert_allclose(model["A"], A, rtol=1e-6, atol=1e-6)
@@ -354,8 +359,9 @@ def test_hinf_output_feedback_lmi_bound_and_variant():
     del closed_loop, hinf_norm
     s = hinf_design(A, B, E, feedback="state", drift_weight=100.0, control_weight=1.0, noise=1e-2)
     assert s["hinf_norm"] <= s["gamma"] * (1 + 1e-6)
-    # state feedback sees more than the drifts and has no sensor noise: a smaller norm
-    assert s["gamma"] < d["gamma"]
+    # state feedback sees more than the drifts and has no sensor noise: no larger a norm (measured:
+    # the same optimum, 13.4455, to 2e-6: the ground-motion peak at the first mode limits both)
+    assert s["gamma"] <= d["gamma"] * (1 + 1e-4)
 
 
 # ----------------------------------------------------------------------------------
@@ -368,7 +374,7 @@ def test_coordinator_on_a_generated_building():
     n = 5
     base = building_system(n, geometry="drift", profile="tapered", controllers=False, stop=2.0,
                            record="builtin:elcentro-1940-ns")  # fmt: skip
-    table = add_two_level(base, cases="basic", update_period=0.005)
+    table = add_two_level(base, cases="basic", update_period=0.005, hinf=False)
     system = parse_system(table)
     _, res = run_cases(system, ["two-level"])
     r = res["two-level"]
@@ -378,3 +384,42 @@ def test_coordinator_on_a_generated_building():
     ref = two_level_reference(A, B, E, np.eye(2), 1e-8, 5, h, len(r.time) - 1)
     _, hist = check(drifts(r, n), ref, f"{n}-floor generated building")
     assert hist < 2e-3
+
+
+# ----------------------------------------------------------------------------------
+# engines agree (contract 2): every chapter 2 unit runs natively
+# ----------------------------------------------------------------------------------
+def test_native_equals_python():
+    """Local LQRs, coordinator (multi-rate), H-inf output feedback and state feedback, the sum
+    units and the chained faults run on the native engine and agree with Python to 1e-12."""
+    table = ch2_building(stop=1.0, cases="basic", update_period=0.004)
+    tl = next(c for c in table["cases"] if c["name"] == "two-level")
+    faults = [  # the section 2.7.3.2 chain compressed into 1 s, and the coordinator cut at 0.8 s
+        {"target": "floor1.u", "kind": "stuck", "start": 0.2, "stop": 0.4},
+        {
+            "target": "floor1.u",
+            "kind": "noise",
+            "start": 0.4,
+            "stop": 0.5,
+            "low": 0.0,
+            "high": 8000.0,
+            "seed": 3,
+        },
+        {"target": "floor1.u", "kind": "step", "K": 1.0, "start": 0.7},
+        *({"target": f"lqr{i}.comp", "kind": "step", "K": 1.0, "start": 0.8} for i in (1, 2, 3)),
+    ]
+    sf = next(c for c in table["cases"] if c["name"] == "H-inf")
+    table["cases"] = [
+        dict(tl, name="two-level faults", faults=faults),
+        dict(sf, name="H-inf"),
+        dict(sf, name="H-inf state", disable=[d if d != "hinf_sf" else "hinf" for d in sf["disable"]]),
+    ]
+    system = parse_system(table)
+    _, py = run_cases(system, engine="python")
+    _, nat = run_cases(system, engine="native")
+    for case, r in py.items():
+        a, b = r.values, nat[case].values
+        assert r.names == nat[case].names
+        scale = np.maximum(np.abs(a).max(axis=0), 1e-300)
+        assert np.all(np.abs(a - b).max(axis=0) <= 1e-12 * scale), case
+        assert np.abs(a).max() > 0

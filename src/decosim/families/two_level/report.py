@@ -34,6 +34,8 @@ import pandas as pd
 __all__ = ["claims", "compute_metrics", "figures", "table"]
 
 NC, HI, TL = "no control", "H-inf", "two-level"
+#: the actuator scenario's first fault (stuck at 5 s): ``peak_drift_after_5s_m`` is taken from here
+LATE = 5.0
 
 
 def _floors(run: Any) -> list[str]:
@@ -60,10 +62,12 @@ def compute_metrics(run: Any) -> pd.DataFrame | None:
             continue
         for i, f in enumerate(floors):
             d = df[f"{f}.drift"].to_numpy()
+            late = df["time"].to_numpy() >= LATE
             row = {
                 "case": case,
                 "storey": i + 1,
                 "peak_drift_m": float(np.abs(d).max()),
+                "peak_drift_after_5s_m": float(np.abs(d[late]).max()) if late.any() else float("nan"),
                 "rms_drift_m": float(np.sqrt(np.mean(d**2))),
                 "peak_displacement_m": float(np.abs(df[f"{f}.x"].to_numpy()).max()),
             }
@@ -110,10 +114,15 @@ def claims(m: pd.DataFrame) -> list[tuple[str, str, str]]:
         )
         if hf is None or tf is None:
             continue
+        hl = _peak(m, f"H-inf, actuator fault floor {k}", "peak_drift_after_5s_m")
+        tl = _peak(m, f"two-level, actuator fault floor {k}", "peak_drift_after_5s_m")
         ok = bool(np.all(tf <= hf))
         out.append((
             f"Fig. 2-{20 + k}: actuator fault floor {k}: two-level gives the least displacement",
-            f"peak drift H-inf {fmt(hf)}; two-level {fmt(tf)}",
+            f"peak drift H-inf {fmt(hf)}; two-level {fmt(tf)}; after the fault onset (t >= 5 s) "
+            f"H-inf {fmt(hl)}, two-level {fmt(tl)}; increase over its own no-fault peak: H-inf "
+            + (f"{', '.join(f'{100 * v:+.1f}' for v in hf / h - 1)} %, two-level " if h is not None else "")
+            + (f"{', '.join(f'{100 * v:+.1f}' for v in tf / t - 1)} %" if t is not None else ""),
             "yes" if ok else ("partly" if np.any(tf <= hf) else "no"),
         ))  # fmt: skip
     cf = _peak(m, "two-level, coordinator failure")
@@ -121,23 +130,45 @@ def claims(m: pd.DataFrame) -> list[tuple[str, str, str]]:
         rel = np.abs(cf - h) / h
         out.append((
             "Fig. 2-24 / 2.8: coordinator failure: local LQRs alone, performance similar to H-inf",
-            f"peak drift local only {fmt(cf)}; H-inf {fmt(h)} (differ by {100 * rel.max():.0f} % at most)",
+            f"peak drift local only {fmt(cf)}; H-inf {fmt(h)} (differ by {100 * rel.max():.0f} % "
+            "at most; 'similar' read as within 15 %)",
             "yes" if rel.max() < 0.15 else "no",
         ))  # fmt: skip
-    hm, tm = (
-        _peak(m, "H-inf, mismatch", "peak_displacement_m"),
-        _peak(m, "two-level, mismatch", "peak_displacement_m"),
-    )
     hn, tn = _peak(m, HI, "peak_displacement_m"), _peak(m, TL, "peak_displacement_m")
-    if hm is not None and tm is not None and hn is not None and tn is not None:
-        dh, dt = np.abs(hm - hn) / hn, np.abs(tm - tn) / tn
-        ok = bool(np.all(dh[:2] < dt[:2]))
+    for label, what in (("mismatch", "mass and stiffness"), ("stiffness mismatch", "stiffness only")):
+        hm = _peak(m, f"H-inf, {label}", "peak_displacement_m")
+        tm = _peak(m, f"two-level, {label}", "peak_displacement_m")
+        if hm is None or tm is None or hn is None or tn is None:
+            continue
+        dh, dt = hm / hn - 1, tm / tn - 1
+        ok = bool(np.all(np.abs(dh[:2]) < np.abs(dt[:2])))
         out.append((
-            "Fig. 2-25: -10 % mismatch: H-inf more robust on floors 1-2, both converge above floor 2",
-            f"peak displacement change H-inf {', '.join(f'{100 * v:.1f}' for v in dh)} %; "
-            f"two-level {', '.join(f'{100 * v:.1f}' for v in dt)} %",
+            f"Fig. 2-25: -10 % mismatch ({what}): H-inf more robust on floors 1-2",
+            f"peak displacement change from the correct model: H-inf "
+            f"{', '.join(f'{100 * v:+.1f}' for v in dh)} %; "
+            f"two-level {', '.join(f'{100 * v:+.1f}' for v in dt)} %",
             "yes" if ok else "no",
         ))  # fmt: skip
+    tu = [
+        c
+        for c in m["case"].unique()
+        if str(c).startswith("two-level, floor ") and str(c).endswith("unplugged")
+    ]
+    if tu and h is not None and t is not None:
+        k = tu[0].split()[2]
+        hu = _peak(m, f"H-inf, floor {k} unplugged", "peak_drift_after_5s_m")
+        tuv = _peak(m, tu[0], "peak_drift_after_5s_m")
+        h5, t5 = _peak(m, HI, "peak_drift_after_5s_m"), _peak(m, TL, "peak_drift_after_5s_m")
+        if hu is not None and tuv is not None and h5 is not None and t5 is not None:
+            dh, dt = hu / h5 - 1, tuv / t5 - 1
+            out.append((
+                f"2.7.2.2 plug and play: floor {k}'s actuator removed, the two-level scheme keeps "
+                "performance (compensation redistributes the control)",
+                f"peak drift after 5 s, change from no fault: two-level "
+                f"{', '.join(f'{100 * v:+.1f}' for v in dt)} %; "
+                f"H-inf {', '.join(f'{100 * v:+.1f}' for v in dh)} %",
+                "yes" if dt.max() <= dh.max() else "no",
+            ))  # fmt: skip
     return out
 
 
@@ -291,7 +322,8 @@ def figures(run: Any, metrics: pd.DataFrame | None, out: Path,
             save(fig, "fig2-24_max_drift_coordinator_failure.png")
         if "two-level, mismatch" in cases:
             fig, ax = plt.subplots(figsize=(7, 4))
-            _bars(ax, metrics, [HI, "H-inf, mismatch", TL, "two-level, mismatch"], "peak_displacement_m",
+            _bars(ax, metrics, [HI, "H-inf, mismatch", "H-inf, stiffness mismatch", TL, "two-level, mismatch",
+                                "two-level, stiffness mismatch"], "peak_displacement_m",
                   "Fig. 2-25: maximum displacements, -10 % mismatch and correct model")  # fmt: skip
             save(fig, "fig2-25_max_displacement_mismatch.png")
     unplug = run.meta.get("unplug")

@@ -85,7 +85,8 @@ def _disable(table: dict[str, Any], keep: Sequence[str]) -> list[str]:
         "hinf": ["hinf"],
         "hinf_sf": ["hinf_sf"],
     }
-    return [c for g, names in groups.items() if g not in keep for c in names]
+    have = {c["name"] for c in table["components"]}
+    return [c for g, names in groups.items() if g not in keep for c in names if c in have]
 
 
 def add_two_level(
@@ -99,6 +100,7 @@ def add_two_level(
     unplug: tuple[int, float, float] = (2, 5.0, 15.0),
     mismatch: float = -0.10,
     cases: str = "all",
+    hinf: bool = True,
     name: str | None = None,
 ) -> dict[str, Any]:
     """The two-level scheme, the H-infinity controllers and the chapter 2 cases on a building table.
@@ -123,6 +125,11 @@ def add_two_level(
         Relative error of every storey's mass and stiffness in the mismatch cases (Fig. 2-25).
     cases : {"all", "basic"}
         ``"basic"``: no control, H-infinity, two-level only.
+    hinf : bool
+        Add the H-infinity controllers (and their cases). Their LMIs are solved to
+        Clarabel's accuracy on the 3-floor building; on larger buildings the
+        output-feedback LMI can end just outside its strictness margin, so the
+        two-level scheme alone (``False``) is the robust choice for N floors.
     name : str, optional
         System name.
     """
@@ -150,29 +157,34 @@ def add_two_level(
     if update_period is not None:
         coord["update_period"] = float(update_period)
     comps.append(coord)
-    comps.append({"name": "hinf", "type": "hinf", "floors": floors, "drift_weight": dw,
+    ctrl = _CTRL if hinf else ("lqr",)
+    if hinf:
+        comps.append({"name": "hinf", "type": "hinf", "floors": floors, "drift_weight": dw,
                   "control_weight": cw, "noise": noise})  # fmt: skip
-    comps.append({"name": "hinf_sf", "type": "hinf", "floors": floors, "feedback": "state",
-                  "drift_weight": dw, "control_weight": cw})  # fmt: skip
+        comps.append({"name": "hinf_sf", "type": "hinf", "floors": floors, "feedback": "state",
+                      "drift_weight": dw, "control_weight": cw})  # fmt: skip
     for i, f in enumerate(floors):
         k = i + 1
         comps.append({"name": f"lqr{k}", "type": "lqr_local", "plant": f, "floors": floors,
                       "Q": [float(q) for q in Q], "R": float(R)})  # fmt: skip
-        comps.append({"name": f"act{k}", "type": "sum", "inputs": list(_CTRL)})
+        comps.append({"name": f"act{k}", "type": "sum", "inputs": list(ctrl)})
         conns += [
             {"from": f"{f}.x", "to": f"lqr{k}.x"},
             {"from": f"{f}.v", "to": f"lqr{k}.v"},
             {"from": f"coordinator.comp{k}", "to": f"lqr{k}.comp"},
             {"from": f"{f}.x", "to": f"coordinator.x{k}"},
             {"from": f"{f}.v", "to": f"coordinator.v{k}"},
-            {"from": f"{f}.drift", "to": f"hinf.y{k}"},
-            {"from": f"{f}.x", "to": f"hinf_sf.x{k}"},
-            {"from": f"{f}.v", "to": f"hinf_sf.v{k}"},
             {"from": f"lqr{k}.u", "to": f"act{k}.lqr"},
-            {"from": f"hinf.u{k}", "to": f"act{k}.hinf"},
-            {"from": f"hinf_sf.u{k}", "to": f"act{k}.hinf_sf"},
             {"from": f"act{k}.y", "to": f"{f}.u"},
         ]
+        if hinf:
+            conns += [
+                {"from": f"{f}.drift", "to": f"hinf.y{k}"},
+                {"from": f"{f}.x", "to": f"hinf_sf.x{k}"},
+                {"from": f"{f}.v", "to": f"hinf_sf.v{k}"},
+                {"from": f"hinf.u{k}", "to": f"act{k}.hinf"},
+                {"from": f"hinf_sf.u{k}", "to": f"act{k}.hinf_sf"},
+            ]
         if i > 0:
             conns += [
                 {"from": f"{floors[i - 1]}.x", "to": f"lqr{k}.x_below"},
@@ -213,11 +225,17 @@ def add_two_level(
             mis[f] = {key: p[key] * (1.0 + mismatch) for key in ("m", "k", "k_above") if key in p}
         out.append(case("H-inf, mismatch", ("hinf",), params=mis))
         out.append(case("two-level, mismatch", ("lqr",), params=mis))
+        # the same error on the stiffness alone (mass and stiffness together keep M^-1 K)
+        mis_k = {f: {key: v for key, v in p.items() if key != "m"} for f, p in mis.items()}
+        out.append(case("H-inf, stiffness mismatch", ("hinf",), params=mis_k))
+        out.append(case("two-level, stiffness mismatch", ("lqr",), params=mis_k))
         fk, t_out, t_in = unplug
         pnp = [{"target": f"{floors[fk - 1]}.u", "kind": "step", "K": 1.0, "start": float(t_out),
                 "stop": float(t_in)}]  # fmt: skip
         out.append(case(f"two-level, floor {fk} unplugged", ("lqr",), pnp))
         out.append(case(f"H-inf, floor {fk} unplugged", ("hinf",), pnp))
+    if not hinf:
+        out = [c for c in out if not c["name"].startswith("H-inf")]
     t["cases"] = out
     meta = dict(t["meta"])
     meta.update(
