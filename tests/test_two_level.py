@@ -423,3 +423,67 @@ def test_native_equals_python():
         scale = np.maximum(np.abs(a).max(axis=0), 1e-300)
         assert np.all(np.abs(a - b).max(axis=0) <= 1e-12 * scale), case
         assert np.abs(a).max() > 0
+
+
+# ----------------------------------------------------------------------------------
+# the family: metrics, figures with thesis numbers, the printed comparison
+# ----------------------------------------------------------------------------------
+class _Run:
+    """The family's RunData over in-memory results."""
+
+    def __init__(self, table, res):
+        self.meta, self.designs, self._res = table["meta"], {}, res
+        self.case_names = tuple(res)
+
+    def read_case(self, case, columns=None):
+        df = self._res[case].to_pandas()
+        cols = [c for c in (columns or df.columns) if c in df and c != "time"]
+        return df[["time", *cols]]
+
+
+def test_family_outputs(tmp_path):
+    from decosim.family import family_of
+
+    table, _, res = _runs()
+    fam = family_of(table["meta"])
+    run = _Run(table, res)
+    m = fam.metrics(run)
+    assert set(m["case"]) == {"no control", "H-inf", "two-level"} and (m["peak_drift_m"] > 0).all()
+    assert (m[m["case"] == "no control"]["peak_force_N"] == 0).all()
+    np.testing.assert_allclose(
+        m[m["case"] == "two-level"].sort_values("storey")["peak_drift_m"],
+        np.abs(drifts(res["two-level"])).max(axis=0),
+    )
+    figs = {p.name for p in fam.figures(run, m, tmp_path)}
+    want = ["fig2-13_decomposed_vs_aggregated.png", "fig2-14_floor1_displacement.png"]
+    want += ["fig2-16_floor3_displacement.png", "fig2-17_max_drift.png", "fig2-18_floor1_force.png"]
+    assert set(want) <= figs, figs
+    text = fam.table(m)  # what `decosim run` prints
+    assert "Fig. 2-17: no fault" in text and "holds:" in text
+
+
+def test_file_errors_name_the_field():
+    from decosim.errors import ConfigError
+
+    def err(edit) -> str:
+        table = ch2_building(stop=1.0, cases="basic")
+        by = {c["name"]: c for c in table["components"]}
+        edit(by)
+        with pytest.raises(ConfigError) as exc:
+            parse_system(table)
+        return str(exc.value)
+
+    assert "(coordinator).locals: expected lqr_local components, got 'floor1'" in err(
+        lambda b: b["coordinator"].update(locals=["floor1", "lqr2", "lqr3"])
+    )
+    assert "expected one local controller per storey in the order of floors" in err(
+        lambda b: b["coordinator"].update(locals=["lqr2", "lqr1", "lqr3"])
+    )
+    assert "(lqr2).plant: expected one of floors" in err(lambda b: b["lqr2"].update(plant="ground"))
+    assert "(hinf).floors: no component named 'floor9'" in err(
+        lambda b: b["hinf"].update(floors=["floor1", "floor2", "floor9"])
+    )
+    assert "(lqr1).R: expected a number > 0" in err(lambda b: b["lqr1"].update(R=0.0))
+    assert "(coordinator).update_period: expected a number > 0" in err(
+        lambda b: b["coordinator"].update(update_period=-1.0)
+    )

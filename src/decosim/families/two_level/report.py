@@ -141,13 +141,15 @@ def claims(m: pd.DataFrame) -> list[tuple[str, str, str]]:
         if hm is None or tm is None or hn is None or tn is None:
             continue
         dh, dt = hm / hn - 1, tm / tn - 1
-        ok = bool(np.all(np.abs(dh[:2]) < np.abs(dt[:2])))
+        better = bool(np.all(hm[:2] < tm[:2]))
         out.append((
             f"Fig. 2-25: -10 % mismatch ({what}): H-inf more robust on floors 1-2",
-            f"peak displacement change from the correct model: H-inf "
-            f"{', '.join(f'{100 * v:+.1f}' for v in dh)} %; "
+            f"peak displacement H-inf {fmt(hm)}, two-level {fmt(tm)}; change from the correct model: "
+            f"H-inf {', '.join(f'{100 * v:+.1f}' for v in dh)} %, "
             f"two-level {', '.join(f'{100 * v:+.1f}' for v in dt)} %",
-            "yes" if ok else "no",
+            ("yes" if better else "no") + " (read as: smaller displacement with the wrong model); "
+            + ("H-inf" if np.all(np.abs(dh[:2]) < np.abs(dt[:2])) else "two-level")
+            + " changes less on floors 1-2",
         ))  # fmt: skip
     tu = [
         c
