@@ -306,6 +306,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         "progress": not args.no_progress,
         "overwrite": args.overwrite,
     }
+    if args.fmu_log:
+        kwargs["fmu_log"] = True
     print(
         f"decosim: running {system.name} ({len(system.cases)} case(s), {system.n_steps} steps "
         f"of {system.step:g} s) -> {out}"
@@ -361,7 +363,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 
     run = open_run(args.folder)
     print(run.table())
-    return 0 if run.status == "completed" else 1
+    return 0 if run.status in ("completed", "ended") else 1
 
 
 def cmd_examples(args: argparse.Namespace) -> int:
@@ -554,6 +556,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--float32", action="store_true", help="store recorded signals as float32 (half the disk space)"
     )
+    r.add_argument(
+        "--fmu-log",
+        action="store_true",
+        help="switch the FMUs' debug logging on (every log category) and write their messages, "
+        "with instance and category, to fmu.log in the output folder",
+    )
     r.set_defaults(func=cmd_run)
 
     x = command("export", "write a system as SSP 1.0 (FMUs, connections, parameters, step)")
@@ -568,7 +576,10 @@ def build_parser() -> argparse.ArgumentParser:
     x.set_defaults(func=cmd_export)
 
     # rundir's hunk: read a run folder back
-    st = command("status", "print a run folder's status and per-case table (exit 0 if completed, else 1)")
+    st = command(
+        "status",
+        "print a run folder's status and per-case table (exit 0 if completed or ended by a unit, else 1)",
+    )
     st.add_argument("folder", help="a run's output folder (--out of `decosim run`)")
     st.set_defaults(func=cmd_status)
 

@@ -57,7 +57,9 @@ What is linearised
   also ``u_lin``). The switching term ``u_ism`` is a bounded input
   (``|u_ism| <= mu``) acting like a disturbance and is left out, as is the
   integral inside ``sigma`` (not fed back except through ``u_ism``).
-- Units with neither an FMU nor a declared linear model are treated as
+- Units with neither an FMU nor a declared linear model, and FMUs that
+  declare no states (no ``ModelStructure/Derivatives``, as many third-party
+  co-simulation FMUs) or have Integer/Boolean ports, are treated as
   exogenous (their outputs are not perturbed) and listed in
   :attr:`CaseCoupling.unmodelled`; the check then covers the rest of the loop.
 - Faults are not modelled (the nominal loop); every case is checked with its
@@ -293,7 +295,7 @@ def linear_units(
     for up in plan.units:
         u = up.unit
         n_out = len(u.outputs)
-        if isinstance(u, FmuUnit):
+        if isinstance(u, FmuUnit) and u.model_description.derivatives and u.real_only:
             out[up.name] = _fmu_linear(up, plan.parameters.get(up.name, {}), discretisation, cache)
         elif isinstance(u, IsmcController):
             out[up.name] = _ismc_linear(up)

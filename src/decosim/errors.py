@@ -13,6 +13,7 @@ __all__ = [
     "LmiInfeasibleError",
     "OutputError",
     "RecordError",
+    "RunEnded",
     "RunInterrupted",
     "SimulationError",
 ]
@@ -80,6 +81,38 @@ class DivergenceError(SimulationError):
         self.signal = signal
         self.time = time
         self.step = step
+
+
+class RunEnded(DecosimError):
+    """A unit asked to end the run early; the master ends it there and keeps the results.
+
+    Raised by a unit's ``do_step`` (an FMU's ``fmi2DoStep`` returning
+    ``fmi2Discard`` with ``fmi2Terminated`` true, as FMI 2.0 section 4.2.3
+    describes); :meth:`decosim.master.Master.run` never raises it: the run ends
+    at the communication point ``time`` (the last one recorded) with
+    ``completed=False``, ``ended_by`` and a message ``"ended by <unit> at t = ..."``.
+    Not a failure: the results up to ``time`` are valid.
+
+    Attributes
+    ----------
+    unit : str
+        The unit that ended the run.
+    time : float
+        The last communication point, where the results end [s] (set by the master).
+    reason : str
+        What the unit said (the FMU's call, status and log messages).
+    """
+
+    def __init__(self, unit: str, reason: str, time: float = float("nan")) -> None:
+        super().__init__(f"ended by {unit}: {reason}")
+        self.unit = unit
+        self.reason = reason
+        self.time = time
+
+    @property
+    def message(self) -> str:
+        """``"ended by <unit> at t = <time> s: <reason>"``."""
+        return f"ended by {self.unit} at t = {self.time:.6g} s: {self.reason}"
 
 
 class RunInterrupted(SimulationError):

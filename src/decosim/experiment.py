@@ -236,6 +236,7 @@ def run_system(
     overwrite: bool = False,
     log: Callable[[str], None] = print,
     assembly: Any = None,
+    fmu_log: bool = False,
 ) -> ExperimentResult:
     """Check, run each case, and write everything into the output folder ``out``.
 
@@ -265,6 +266,10 @@ def run_system(
         (``fmi2Reset``) and kept for the caller, who ends them with
         :meth:`~decosim.assembly.Assembly.terminate`. The results are those of
         a fresh assembly.
+    fmu_log : bool
+        Switch the FMUs' debug logging on (``loggingOn`` and every log
+        category) and write their messages, with instance and category, to
+        ``fmu.log`` in the output folder (``decosim run --fmu-log``).
 
     Returns
     -------
@@ -283,6 +288,13 @@ def run_system(
         SIGINT / SIGTERM (``signum``); ``run.json`` says ``interrupted``.
     OutputError
         A result file could not be written (``run.json`` says ``failed`` if it can).
+
+    Notes
+    -----
+    A case that a unit ends early (an FMU's ``fmi2Discard`` with
+    ``fmi2Terminated``) raises nothing: its rows are kept, ``run.json`` says
+    ``ended`` for it (``ended_by``, ``ended_at``, ``message``) and for the run,
+    and ``log`` gets the line ``case '...' ended by <unit> at t = ...``.
     """
     system = _as_system(system)
     if isinstance(cases, str):
@@ -308,9 +320,12 @@ def run_system(
     t_start = time.perf_counter()
     with _StopSignals() as stop:
         folder.claim(_header(system, selected), [c.name for c in selected], expected)
+        fmu_log_file = _FmuLogFile(folder) if fmu_log else None
         try:
-            asm, master, end = _prepare(system, selected, folder, stop, every, assembly)
+            asm, master, end = _prepare(system, selected, folder, stop, every, assembly, fmu_log)
         except DecosimError:
+            if fmu_log_file is not None:
+                fmu_log_file.close(remove=True)
             folder.undo()  # an input error: leave nothing behind
             raise
         except KeyboardInterrupt:
@@ -333,6 +348,42 @@ def run_system(
         finally:
             with contextlib.suppress(Exception):
                 end()
+            if fmu_log_file is not None:
+                fmu_log_file.close()
+
+
+class _FmuLogFile:
+    """``fmu.log`` in the run folder: every FMU message (logger ``decosim.fmu``) while the run goes.
+
+    A log, appended while the run goes (the one file of a run folder that is not
+    written atomically); one line per message ``<instance> [<status>] <category>: <text>``.
+    """
+
+    def __init__(self, folder: RunFolderWriter) -> None:
+        import logging
+
+        self.path = folder.out / "fmu.log"
+        self.logger = logging.getLogger("decosim.fmu")
+        self.handler = logging.FileHandler(self.path, mode="w", encoding="utf-8")
+        self.handler.setLevel(logging.DEBUG)
+        self.handler.setFormatter(logging.Formatter("%(message)s"))
+        self.level = self.logger.level
+        self.logger.addHandler(self.handler)
+        self.logger.setLevel(logging.DEBUG)
+        folder.info["files"]["fmu_log"] = "fmu.log"
+        self.closed = False
+
+    def close(self, remove: bool = False) -> None:
+        """Detach and close the log (``remove``: delete it too, for an input error)."""
+        if self.closed:
+            return
+        self.closed = True
+        self.logger.removeHandler(self.handler)
+        self.logger.setLevel(self.level)
+        self.handler.close()
+        if remove:
+            with contextlib.suppress(OSError):
+                self.path.unlink()
 
 
 def _since(t0: float) -> float:
@@ -353,11 +404,13 @@ def _prepare(
     stop: _StopSignals,
     every: int,
     assembly: Any,
+    fmu_log: bool = False,
 ):
     """Assemble (or reuse ``assembly``) and check every selected case before the first step.
 
     Returns the assembly, the master and what ends the run's units (terminate
-    them, or only release them when the assembly is the caller's).
+    them, or only release them when the assembly is the caller's). ``fmu_log``:
+    the FMUs' debug logging on.
     """
     from decosim.assembly import assemble
     from decosim.master import Master
@@ -370,6 +423,9 @@ def _prepare(
             asm = assembly
             asm.restore()  # the configured start values, whatever the last run set
         end = asm.terminate if assembly is None else asm.release
+        for u in asm.units:
+            if hasattr(u, "debug_logging"):
+                u.debug_logging = bool(fmu_log)
         try:
             master = Master(
                 asm.units,
@@ -426,6 +482,7 @@ def _run(
         from tqdm import tqdm
 
         bar = tqdm(total=len(selected) * system.n_steps, unit="step", unit_scale=True, leave=True)
+    ended: list[str] = []
     try:
         for i, case in enumerate(selected):
             if stop.requested():
@@ -467,6 +524,13 @@ def _run(
                 "seconds": _since(t0),
                 "row_groups": rec.row_groups,
             }
+            last_end = getattr(master, "last_end", None)
+            if error is None and last_end is not None:  # a unit ended the case early: its rows stand
+                folder.case(case.name, status="ended", error=None, ended_by=last_end.unit,
+                            ended_at=last_end.time, message=last_end.message, **entry)  # fmt: skip
+                ended.append(f"case {case.name!r} {last_end.message}")
+                log(f"decosim: case {case.name!r} {last_end.message} (results so far kept)")
+                continue
             if error is None:
                 folder.case(case.name, status="completed", error=None, **entry)
                 continue
@@ -512,8 +576,8 @@ def _run(
         with contextlib.suppress(Exception):
             folder.finish("failed", f"{folder.info.get('phase')}: {exc}", _since(t_start))
         raise
-    folder.save(phase="done")
-    folder.finish("completed", None, _since(t_start))
+    folder.save(phase="done", **({"message": "; ".join(ended)} if ended else {}))
+    folder.finish("ended" if ended else "completed", None, _since(t_start))
     return ExperimentResult(folder.out, open_run(folder.out), metrics, figs)
 
 

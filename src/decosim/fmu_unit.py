@@ -12,6 +12,23 @@ Start values are checked against the FMU's own model description
 min/max) before anything is set; if the FMU still refuses one, the error names
 the instance, the variable and the value and carries the FMU's own log message
 (each instance logs through its own callback, kept in a short buffer).
+
+FMU messages go to the :mod:`logging` logger ``decosim.fmu`` at debug level as
+``<instance> [<status>] <category>: <message>``; with
+:attr:`FmuUnit.debug_logging` the FMU is instantiated with ``loggingOn`` and
+every log category of its model description is switched on
+(``fmi2SetDebugLogging``), which is what ``decosim run --fmu-log`` does.
+
+``fmi2Discard`` from ``fmi2DoStep`` with ``fmi2Terminated`` true (FMI 2.0,
+section 4.2.3: the slave asks to end the simulation) raises
+:class:`~decosim.errors.RunEnded`, which ends the run there with its results;
+a discard without ``fmi2Terminated`` is an :class:`~decosim.errors.FmuError`
+(decosim does not retry smaller steps).
+
+A fixed internal step (:meth:`FmuUnit.internal_step`: a vendor annotation, or
+``canHandleVariableCommunicationStepSize="false"`` with a DefaultExperiment
+``stepSize``) is checked before the first step by :meth:`FmuUnit.check_step`,
+which confirms a suspect step with a trial step of a throwaway instance.
 """
 
 from __future__ import annotations
@@ -19,8 +36,11 @@ from __future__ import annotations
 import atexit
 import contextlib
 import logging
+import math
 import os
+import re
 import shutil
+import zipfile
 from collections import deque
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -37,12 +57,15 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Discard,
     fmi2Integer,
+    fmi2LastSuccessfulTime,
     fmi2Real,
+    fmi2Terminated,
     fmi2ValueReference,
 )
 
-from decosim.errors import ConfigError, FmuError
+from decosim.errors import ConfigError, FmuError, RunEnded
 from decosim.fmu_params import check_parameters
 from decosim.units import Unit
 
@@ -84,9 +107,14 @@ class _FmuLog:
     def _log(self, env, instance, status, category, message) -> None:
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
         text = (message or b"").decode("utf-8", "replace")
+        cat = (category or b"").decode("utf-8", "replace")
+        name = (instance or b"").decode("utf-8", "replace")
         self.messages.append(f"[{label}] {text}")
         self.mark += 1
-        _logger.debug("%s [%s] %s", (instance or b"").decode("utf-8", "replace"), label, text)
+        _logger.debug(
+            "%s [%s] %s: %s", name, label, cat, text,
+            extra={"fmu_instance": name, "fmu_status": label, "fmu_category": cat},
+        )  # fmt: skip
 
     def since(self, mark: int) -> list[str]:
         """Messages logged after ``mark`` (as many as the buffer still holds)."""
@@ -95,7 +123,12 @@ class _FmuLog:
 
 
 def load_slave(
-    path: Path, md: Any, instance_name: str, where: str = "", log: _FmuLog | None = None
+    path: Path,
+    md: Any,
+    instance_name: str,
+    where: str = "",
+    log: _FmuLog | None = None,
+    logging_on: bool = False,
 ) -> FMU2Slave:
     """Extract ``path``, load its binary and instantiate it, keeping the working directory.
 
@@ -110,6 +143,7 @@ def load_slave(
         binary that cannot be loaded, or an instantiation the FMU refuses
         (a GUID that does not match the binary, for example), with the
         messages the FMU logged (``log``: the instance's logger callbacks).
+        ``logging_on`` is fmi2Instantiate's ``loggingOn``.
     """
     prefix = f"{where}: " if where else ""
     cwd = os.getcwd()
@@ -129,9 +163,9 @@ def load_slave(
             raise FmuError(f"{prefix}cannot load the binary of FMU {path}: {exc}") from exc
         try:
             if log is not None:
-                fmu.instantiate(callbacks=log.callbacks)
+                fmu.instantiate(callbacks=log.callbacks, loggingOn=logging_on)
             else:
-                fmu.instantiate()
+                fmu.instantiate(loggingOn=logging_on)
         except Exception as exc:
             with contextlib.suppress(Exception):
                 fmu.freeLibrary()
@@ -150,6 +184,47 @@ def load_slave(
 def _cleanup() -> None:  # pragma: no cover - process exit
     for folder in _EXTRACTED.values():
         shutil.rmtree(folder, ignore_errors=True)
+
+
+_STEP_ATTR = re.compile(r"(?i)^(fixed|internal)[-_]?(step|stepsize|step[-_]size|timestep)$")
+
+
+def _vendor_step(path: Path) -> tuple[float, str] | None:
+    """A fixed step named by a vendor annotation (an attribute such as ``fixedStepSize``)."""
+    from xml.etree import ElementTree
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError):
+        return None
+    for tool in root.findall("VendorAnnotations/Tool"):
+        for el in tool.iter():
+            for key, value in el.attrib.items():
+                if _STEP_ATTR.match(key):
+                    try:
+                        d = float(value)
+                    except ValueError:
+                        continue
+                    if math.isfinite(d) and d > 0:
+                        return d, f"vendor annotation {tool.get('name', '?')}: {el.tag} {key}={value!r}"
+    return None
+
+
+def _multiple(h: float, d: float) -> bool:
+    n = h / d
+    return round(n) >= 1 and abs(n - round(n)) <= 1e-9 * max(1.0, round(n))
+
+
+def suggest_step(d: float, h: float, span: float) -> float:
+    """The multiple of the internal step ``d`` nearest to ``h`` (not above it when possible)
+    that divides the run ``span``; ``d`` itself when none does."""
+    n_max = max(1, math.floor(span / d + 1e-9))
+    fits = [m * d for m in range(1, n_max + 1) if _multiple(span, m * d)]
+    if not fits:
+        return d
+    below = [x for x in fits if x <= h * (1 + 1e-12)]
+    return max(below) if below else min(fits)
 
 
 #: FMI 2.0 variable type -> port type (Enumeration travels as Integer).
@@ -252,6 +327,8 @@ class FmuUnit(Unit):
         self.feedthrough = deps
         self.interpolates_inputs = bool(md.coSimulation.canInterpolateInputs)
         self.parameters: dict[str, Any] = {}
+        #: Instantiate with ``loggingOn`` and switch every log category on (``--fmu-log``).
+        self.debug_logging = False
         self._log: _FmuLog | None = None
         self.set_parameters(parameters or {})
         self._fmu: FMU2Slave | None = None
@@ -418,34 +495,18 @@ class FmuUnit(Unit):
 
     def _instantiate(self) -> None:
         self._log = _FmuLog()
-        self._fmu = load_slave(self.path, self.model_description, self.name, self.where, self._log)
+        self._fmu = load_slave(
+            self.path, self.model_description, self.name, self.where, self._log, self.debug_logging
+        )
         self._used = False
         self.instantiations += 1
 
-    def initialize(self, t0: float, t_stop: float) -> None:
-        """(Re)initialise: reset if already used, apply start values, init mode.
+    def _debug_logging(self, fmu: FMU2Slave) -> None:
+        """``fmi2SetDebugLogging`` on, every category of the model description (all when it lists none)."""
+        cats = [c.name for c in self.model_description.logCategories]
+        self._call("setDebugLogging", fmu.setDebugLogging, True, cats)
 
-        An instance used before (a run, a run that failed or diverged, a refused
-        start value, :meth:`release`) is reset with ``fmi2Reset``, which FMI 2.0
-        allows in every state but fatal and which returns the instance to
-        *instantiated* with the model description's start values; the start
-        values of this run are then set again. If the FMU refuses the reset
-        (a status worse than warning), the instance is freed and a fresh one
-        instantiated from the same extracted binary.
-        """
-        if self._fmu is not None and self._used:
-            try:
-                self._call("reset", self._fmu.reset)
-                self.resets += 1
-            except FmuError as exc:
-                _logger.debug("%s: fmi2Reset refused, using a fresh instance (%s)", self.where, exc)
-                self._free()
-        if self._fmu is None:
-            self._instantiate()
-        fmu = self._fmu
-        assert fmu is not None
-        self._used = True
-        self._call("setupExperiment", fmu.setupExperiment, None, t0, t_stop)
+    def _apply_parameters(self, fmu: FMU2Slave) -> None:
         for key, value in self.parameters.items():
             var = self._vars[key]
             setter = {
@@ -464,6 +525,109 @@ class FmuUnit(Unit):
                     f"{_STATUS[exc.status] if 0 <= exc.status < len(_STATUS) else exc.status})"
                     f"{self._fmu_says(mark)}"
                 ) from exc
+
+    # -- fixed internal step ---------------------------------------------------------
+    def internal_step(self) -> tuple[float, str] | None:
+        """The fixed internal step the model description reveals, and where it says so.
+
+        A vendor annotation attribute named like ``fixedStepSize`` /
+        ``internalStep``, or ``canHandleVariableCommunicationStepSize="false"``
+        with a DefaultExperiment ``stepSize``; None when it reveals none.
+        """
+        if not hasattr(self, "_internal_step"):
+            found = _vendor_step(self.path)
+            md = self.model_description
+            de = md.defaultExperiment
+            fixed = not md.coSimulation.canHandleVariableCommunicationStepSize
+            if found is None and fixed and de is not None and de.stepSize:
+                found = float(de.stepSize), (
+                    'canHandleVariableCommunicationStepSize="false" and '
+                    f'DefaultExperiment stepSize="{de.stepSize}"'
+                )
+            self._internal_step = found
+        return self._internal_step
+
+    def _trial_step(self, t0: float, stop: float, h: float) -> str | None:
+        """One ``fmi2DoStep(t0, h)`` of a throwaway instance; None if accepted, else what it said."""
+        log = _FmuLog()
+        fmu = load_slave(self.path, self.model_description, f"{self.name}.trial", self.where, log)
+        try:
+            fmu.setupExperiment(None, t0, stop)
+            self._apply_parameters(fmu)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            mark = log.mark
+            try:
+                fmu.doStep(t0, h)
+            except FMICallException as exc:
+                said = log.since(mark)
+                label = _STATUS[exc.status] if 0 <= exc.status < len(_STATUS) else exc.status
+                return f"fmi2DoStep({t0:g}, {h:g}) returned {label}" + (
+                    f"; the FMU says: {' | '.join(said)}" if said else ""
+                )
+            return None
+        finally:
+            with contextlib.suppress(Exception):
+                fmu.terminate()
+            with contextlib.suppress(Exception):
+                fmu.freeInstance()
+
+    def check_step(self, h: float, t0: float, stop: float) -> None:
+        """Before the first step: refuse a communication step the FMU's fixed internal step rejects.
+
+        A step that is a multiple of :meth:`internal_step` passes at once; any
+        other is tried on a throwaway instance (with this unit's start values),
+        and refused only if the FMU rejects it.
+
+        Raises
+        ------
+        ConfigError
+            Naming the unit, the internal step and where the model description
+            says it, what the trial step returned, and a step that would work
+            (:func:`suggest_step`: a multiple of the internal step that divides the run).
+        """
+        found = self.internal_step()
+        if found is None or _multiple(h, found[0]):
+            return
+        d, said = found
+        why = self._trial_step(t0, stop, h)
+        if why is None:
+            return  # the model description suggested a fixed step, but the FMU takes this one
+        good = suggest_step(d, h, stop - t0)
+        raise ConfigError(
+            f"{self.where}: {self.path.name} has a fixed internal step of {d:g} s ({said}) and "
+            f"rejects the communication step {h:g} s ({why}); use step = {good:g} s "
+            f"(a multiple of {d:g} s that divides the run from {t0:g} to {stop:g} s)"
+        )
+
+    def initialize(self, t0: float, t_stop: float) -> None:
+        """(Re)initialise: reset if already used, apply start values, init mode.
+
+        An instance used before (a run, a run that failed or diverged, a refused
+        start value, :meth:`release`) is reset with ``fmi2Reset``, which FMI 2.0
+        allows in every state but fatal and which returns the instance to
+        *instantiated* with the model description's start values; the start
+        values of this run are then set again. If the FMU refuses the reset
+        (a status worse than warning), the instance is freed and a fresh one
+        instantiated from the same extracted binary. With :attr:`debug_logging`
+        every log category is switched on.
+        """
+        if self._fmu is not None and self._used:
+            try:
+                self._call("reset", self._fmu.reset)
+                self.resets += 1
+            except FmuError as exc:
+                _logger.debug("%s: fmi2Reset refused, using a fresh instance (%s)", self.where, exc)
+                self._free()
+        if self._fmu is None:
+            self._instantiate()
+        fmu = self._fmu
+        assert fmu is not None
+        self._used = True
+        if self.debug_logging:
+            self._debug_logging(fmu)
+        self._call("setupExperiment", fmu.setupExperiment, None, t0, t_stop)
+        self._apply_parameters(fmu)
         self._call("enterInitializationMode", fmu.enterInitializationMode)
         self._call("exitInitializationMode", fmu.exitInitializationMode)
         self._initialized = True
@@ -523,11 +687,50 @@ class FmuUnit(Unit):
         return self._out_np
 
     def do_step(self, t: float, h: float) -> None:
-        """One ``fmi2DoStep``."""
+        """One ``fmi2DoStep``.
+
+        Raises
+        ------
+        RunEnded
+            ``fmi2Discard`` with ``fmi2Terminated`` true (:meth:`step_refused`).
+        FmuError
+            Any other status worse than warning, with the FMU's messages.
+        """
+        mark = self._log.mark if self._log is not None else 0
         try:
             self._step(self._comp, t, h, 1)
         except FMICallException as exc:
-            raise FmuError(f"{self.where}: doStep at t = {t:.6g} s failed: {exc}") from exc
+            raise self.step_refused(t, h, exc.status, mark) from None
+
+    def step_refused(self, t: float, h: float, status: int, mark: int | None = None) -> RunEnded | FmuError:
+        """What ``fmi2DoStep(t, h)`` returning ``status`` means (both engines ask this).
+
+        ``fmi2Discard`` with ``fmi2Terminated`` true (the FMU asks to end the
+        simulation, FMI 2.0 section 4.2.3) is a :class:`~decosim.errors.RunEnded`
+        naming the FMU's ``fmi2LastSuccessfulTime``; anything else an
+        :class:`~decosim.errors.FmuError`. Both carry the FMU's messages logged
+        since ``mark`` (default: its last message).
+        """
+        if mark is None:
+            mark = max(0, self._log.mark - 1) if self._log is not None else 0
+        says = self._fmu_says(mark)
+        if status == fmi2Discard and self._fmu is not None:
+            terminated = last = None
+            with contextlib.suppress(Exception):
+                terminated = bool(self._fmu.getBooleanStatus(fmi2Terminated))
+            with contextlib.suppress(Exception):
+                last = float(self._fmu.getRealStatus(fmi2LastSuccessfulTime))
+            if terminated:
+                where = f", stopping at t = {last:.6g} s" if last is not None else ""
+                return RunEnded(self.name, f"fmi2DoStep({t:.6g}, {h:.6g}) returned fmi2Discard with "
+                                f"fmi2Terminated{where}{says}")  # fmt: skip
+            return FmuError(
+                f"{self.where}: doStep at t = {t:.6g} s returned fmi2Discard without asking to terminate "
+                f"(fmi2Terminated {'false' if terminated is False else 'unknown'}); decosim does not retry "
+                f"smaller steps: try a smaller communication step{says}"
+            )
+        inner = FMICallException(function="fmi2DoStep", status=status)
+        return FmuError(f"{self.where}: doStep at t = {t:.6g} s failed: {inner}{says}")
 
     def get_real(self, names: Sequence[str]) -> np.ndarray:
         """Read any Real variables by name (slow path, for tests and tools)."""

@@ -51,6 +51,18 @@ the run. At every block boundary the progress hook is called and
 A failure part-way raises :class:`~decosim.errors.SimulationError` (or a
 subclass) whose ``partial`` is the :class:`~decosim.results.RunResult` of the
 rows recorded so far (``None`` with a custom recorder: it already has them).
+
+A unit may end the run early (:class:`~decosim.errors.RunEnded`, e.g. an FMU's
+``fmi2Discard`` with ``fmi2Terminated``): the run ends at the last recorded
+communication point ``t_k`` (the step from ``t_k`` is the one the unit
+refused), the recorder gets ``end(False, "ended by <unit> at t = ...")``, and
+:meth:`Master.run` returns normally (``completed=False``, ``ended_by`` set;
+:attr:`Master.last_end` says the same with a custom recorder). Not a failure.
+
+Before the first step :meth:`Master.plan` asks every unit that can
+(``check_step``, e.g. an FMU with a fixed internal step) whether it takes the
+communication step; a refusal is a :class:`~decosim.errors.ConfigError` naming
+the unit and a step that would work.
 """
 
 from __future__ import annotations
@@ -65,7 +77,7 @@ from typing import Any
 
 import numpy as np
 
-from decosim.errors import ConfigError, DivergenceError, RunInterrupted, SimulationError
+from decosim.errors import ConfigError, DivergenceError, RunEnded, RunInterrupted, SimulationError
 from decosim.faults import make_manipulator
 from decosim.graph import Graph, build_graph
 from decosim.recording import MemoryRecorder, Recorder
@@ -378,6 +390,9 @@ class Master:
         self._base_parameters = {
             u.name: dict(getattr(u, "parameters", {})) for u in self.units if hasattr(u, "set_parameters")
         }
+        self._steps_checked: set[tuple[Any, ...]] = set()
+        #: How the last :meth:`run` was ended by a unit (:class:`RunEnded`), or None.
+        self.last_end: RunEnded | None = None
 
     # -- checks ------------------------------------------------------------------
     def _expand_record(self, record: tuple[str, ...] | None) -> tuple[str, ...]:
@@ -488,6 +503,7 @@ class Master:
             )
         graph = build_graph(self.units, self.connections, case.disable)
         index = {u.name: i for i, u in enumerate(graph.units)}
+        self._check_steps(graph.units, parameters, float(t0), float(stop))
         # -- faults
         fault_plans: list[FaultPlan] = []
         for f in (*faults, *case.faults):
@@ -597,6 +613,28 @@ class Master:
             record=record,
         )
 
+    def _check_steps(
+        self, units: Sequence[Unit], parameters: Mapping[str, Mapping[str, Any]], t0: float, stop: float
+    ) -> None:
+        """``unit.check_step(h, t0, stop)`` of every unit that has one (once per step, span, start values)."""
+        for u in units:
+            check = getattr(u, "check_step", None)
+            if check is None:
+                continue
+            values = parameters.get(u.name, {})
+            key = (u.name, self.step, t0, stop, repr(sorted(values.items())))
+            if key in self._steps_checked:
+                continue
+            saved = getattr(u, "parameters", None)
+            try:
+                if saved is not None:
+                    u.parameters = dict(values)  # type: ignore[attr-defined]
+                check(self.step, t0, stop)
+            finally:
+                if saved is not None:
+                    u.parameters = saved  # type: ignore[attr-defined]
+            self._steps_checked.add(key)
+
     def check_case(
         self, stop: float, case: CaseSpec | None = None, faults: Sequence[FaultSpec] = (), every: int = 1
     ) -> None:
@@ -646,7 +684,10 @@ class Master:
         Returns
         -------
         RunResult or None
-            The recorded case (``recorder=None``), else None.
+            The recorded case (``recorder=None``), else None. A run that a unit
+            ended early (:class:`~decosim.errors.RunEnded`) returns too, with
+            ``completed=False``, ``ended_by`` and the message; :attr:`last_end`
+            holds the :class:`~decosim.errors.RunEnded` (None after a complete run).
 
         Raises
         ------
@@ -674,13 +715,22 @@ class Master:
             else:
                 self.last_engine_note = f"engine 'auto' runs case {plan.case.name!r} in Python: {why}"
                 _log.info(self.last_engine_note)
+        self.last_end = None
         try:
-            executor(plan=plan, recorder=rec, progress=progress, stop_requested=stop_requested)
+            ended = executor(plan=plan, recorder=rec, progress=progress, stop_requested=stop_requested)
         except SimulationError as exc:
             if own:
                 exc.partial = rec.result()  # type: ignore[attr-defined]
             raise
-        return rec.result() if own else None  # type: ignore[attr-defined]
+        self.last_end = ended if isinstance(ended, RunEnded) else None
+        if not own:
+            return None
+        res = rec.result()  # type: ignore[attr-defined]
+        if self.last_end is not None:
+            import dataclasses
+
+            res = dataclasses.replace(res, ended_by=self.last_end.unit)
+        return res
 
     def terminate(self) -> None:
         """Terminate every unit (always call, e.g. in ``finally``)."""
@@ -745,6 +795,18 @@ def fail(plan: RunPlan, writer: BlockWriter, exc: BaseException, k: int, t: floa
     return err
 
 
+def end_early(plan: RunPlan, writer: BlockWriter, ended: RunEnded, k: int) -> RunEnded:
+    """Flush and end the recorder of a run a unit ended while stepping from point ``k``.
+
+    The rows end at ``t_k`` (recorded before the step the unit refused);
+    ``ended.time`` is set to it.
+    """
+    ended.time = plan.t0 + k * plan.step
+    writer.flush()
+    writer.recorder.end(False, ended.message)
+    return ended
+
+
 class _Diverged(Exception):
     """A non-finite output (internal; :func:`fail` turns it into a DivergenceError)."""
 
@@ -776,8 +838,12 @@ def run_python(
     recorder: Recorder,
     progress: ProgressHook | None = None,
     stop_requested: StopHook | None = None,
-) -> None:
-    """Run ``plan`` in Python (the reference executor); rows go to ``recorder``."""
+) -> RunEnded | None:
+    """Run ``plan`` in Python (the reference executor); rows go to ``recorder``.
+
+    Returns the :class:`~decosim.errors.RunEnded` of a unit that ended the run
+    early (the recorder is ended with its message), else None.
+    """
     h, t0, n_steps = plan.step, plan.t0, plan.n_steps
     every = plan.record.every
     R = plan.record.block_rows
@@ -913,9 +979,12 @@ def run_python(
                         raise _first_bad(plan, osl, y, k + 1)
                     buf[osl] = y
             k += 1
+    except RunEnded as exc:  # a unit ended the run: not a failure, the rows up to t_k stand
+        return end_early(plan, writer, exc, k)
     except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
         raise fail(plan, writer, exc, k, t) from (None if isinstance(exc, (_Diverged, _Interrupted)) else exc)
     writer.flush()
     recorder.end(True, "")
     if progress is not None:
         progress(n_steps, n_steps)
+    return None

@@ -34,6 +34,11 @@ class RunResult:
         Case name.
     completed : bool
         False if the run stopped early (``message`` says why).
+    message : str
+        Why it stopped early.
+    ended_by : str
+        The unit that ended the run early at its own request
+        (:class:`~decosim.errors.RunEnded`; not a failure), else ``""``.
     """
 
     time: np.ndarray
@@ -42,6 +47,7 @@ class RunResult:
     case: str = "nominal"
     completed: bool = True
     message: str = ""
+    ended_by: str = ""
 
     @classmethod
     def truncated(
@@ -70,6 +76,8 @@ class RunResult:
         df.insert(0, "time", self.time)
         df["case"] = self.case
         df.attrs["completed"] = self.completed
+        if self.ended_by:
+            df.attrs["ended_by"] = self.ended_by
         if self.message:
             df.attrs["message"] = self.message
         return df

@@ -14,11 +14,17 @@ name, command line, decosim version, the system's name and digest (SHA-256 of a
 canonical JSON of the system spec, :func:`system_digest`) and the engine asked
 for (``engine``: ``auto``, ``python`` or ``native``). It is rewritten when each
 case starts and ends (per case: ``pending``, ``running``, ``completed``,
-``failed`` or ``interrupted``, with rows, seconds, file, error, the engine that
-ran it (``engine``: ``python`` or ``native``) and, when ``auto`` chose Python,
-why (``engine_note``)) and ends as ``completed``, ``failed`` (with the error) or
-``interrupted`` (SIGINT / SIGTERM: the current case ends at the next block of
-rows, which are kept). A folder whose run.json says ``running`` for a process
+``ended``, ``failed`` or ``interrupted``, with rows, seconds, file, error, the
+engine that ran it (``engine``: ``python`` or ``native``) and, when ``auto``
+chose Python, why (``engine_note``)) and ends as ``completed``, ``ended``,
+``failed`` (with the error) or ``interrupted`` (SIGINT / SIGTERM: the current
+case ends at the next block of rows, which are kept). ``ended``: a unit asked
+to end the case early (an FMU's ``fmi2Discard`` with ``fmi2Terminated``,
+:class:`~decosim.errors.RunEnded`); the case's entry names it (``ended_by``,
+``ended_at`` [s], ``message``: ``"ended by <unit> at t = ..."``), its rows up
+to ``ended_at`` are kept, the other cases still run, and the run ends as
+``ended`` (with a top-level ``message``) instead of ``completed``: not a
+failure, not a complete run either. A folder whose run.json says ``running`` for a process
 that no longer exists on this host (SIGKILL, power loss) is reported as
 ``interrupted`` by :func:`open_run` and ``decosim status``.
 
@@ -84,11 +90,12 @@ RUN_FILE = "run.json"
 FORMAT = "decosim-run"
 FORMAT_VERSION = 1
 #: Statuses of a run (``run.json`` ``status``).
-RUN_STATUSES = ("running", "completed", "failed", "interrupted")
-#: Statuses of one case. ``pending`` in a run that has ended: the case never started.
-CASE_STATUSES = ("pending", "running", "completed", "failed", "interrupted")
+RUN_STATUSES = ("running", "completed", "ended", "failed", "interrupted")
+#: Statuses of one case. ``pending`` in a run that has ended: the case never started;
+#: ``ended``: a unit ended it early at its own request (its rows are valid).
+CASE_STATUSES = ("pending", "running", "completed", "ended", "failed", "interrupted")
 #: Entries of a run folder that ``overwrite`` removes (besides hidden temporary files).
-_RUN_ENTRIES = ("run.json", "gains.json", "metrics.csv", "results.parquet", "cases", "figures")
+_RUN_ENTRIES = ("run.json", "gains.json", "metrics.csv", "results.parquet", "cases", "figures", "fmu.log")
 _TMP = re.compile(r"^\..+\.tmp-\d+$")
 #: Target size of one parquet row group in memory (values only).
 ROW_GROUP_BYTES = 16 * 2**20
@@ -718,6 +725,10 @@ class CaseInfo:
         Its parquet file (absolute), None when no rows were kept.
     error : str or None
         Why it failed or stopped.
+    ended_by : str or None
+        The unit that ended it early (status ``ended``).
+    message : str or None
+        ``"ended by <unit> at t = ..."`` (status ``ended``).
     """
 
     name: str
@@ -728,6 +739,8 @@ class CaseInfo:
     seconds: float | None
     file: Path | None
     error: str | None
+    ended_by: str | None = None
+    message: str | None = None
 
 
 class RunFolder:
@@ -790,6 +803,8 @@ class RunFolder:
                 seconds=e.get("seconds"),
                 file=path_f,
                 error=e.get("error"),
+                ended_by=e.get("ended_by"),
+                message=e.get("message"),
             )
         self.cases = cases
 
@@ -905,6 +920,8 @@ class RunFolder:
         lines = [f"{self.path}: {name} — {self.status}"]
         if self.info.get("error"):
             lines.append(f"  error: {self.info['error']}")
+        elif self.status == "ended" and self.info.get("message"):
+            lines.append(f"  {self.info['message']}")
         width = max([4, *(len(c) for c in self.cases)])
         lines.append(f"  {'case':{width}s}  {'status':11s}  {'rows':>14s}  {'seconds':>8s}  file")
         for c in self.cases.values():
@@ -912,8 +929,9 @@ class RunFolder:
             rows = f"{c.rows}/{c.expected_rows}"
             file = c.file.relative_to(self.path).as_posix() if c.file is not None else "-"
             lines.append(f"  {c.name:{width}s}  {c.status:11s}  {rows:>14s}  {secs:>8s}  {file}")
-            if c.error and c.status != "completed":
-                lines.append(f"  {'':{width}s}  {c.error}")
+            note = c.message if c.status == "ended" else (c.error if c.status != "completed" else None)
+            if note:
+                lines.append(f"  {'':{width}s}  {note}")
         return "\n".join(lines)
 
     def __repr__(self) -> str:

@@ -54,7 +54,7 @@ import numpy as np
 
 from decosim._filelock import locked
 from decosim.engine.protocol import NativeFmu, NativeLaw, NativeTable, NativeTiming
-from decosim.errors import ConfigError, FmuError, SimulationError
+from decosim.errors import ConfigError, FmuError, RunEnded, SimulationError
 from decosim.master import (
     BlockWriter,
     RunPlan,
@@ -62,6 +62,7 @@ from decosim.master import (
     _Diverged,
     _Interrupted,
     diverged,
+    end_early,
     fail,
     prepare_units,
 )
@@ -487,8 +488,12 @@ def run(
     recorder: Recorder,
     progress: Callable[[int, int], None] | None = None,
     stop_requested: Callable[[], bool] | None = None,
-) -> None:
+) -> RunEnded | None:
     """Run ``plan`` natively: the Python executor's contract, rows, errors and calls.
+
+    Returns, like :func:`~decosim.master.run_python`, the
+    :class:`~decosim.errors.RunEnded` of a unit that ended the run early
+    (an FMU's ``fmi2DoStep`` returning ``fmi2Discard`` with ``fmi2Terminated``).
 
     The kernel runs one record block per call (``block_rows * every`` steps) and
     writes the block's rows into the writer's block buffer; Python hands the
@@ -575,7 +580,7 @@ def run(
                 if cplan.err_code == _ERR_NONFINITE:
                     slot = int(cplan.err_slot)
                     raise diverged(plan, slot, buf[slot], int(cplan.err_step))
-                raise _fmi_error(units[cplan.err_unit], cplan.err_code, cplan.err_status, t)
+                raise _fmi_error(units[cplan.err_unit], cplan.err_code, cplan.err_status, t, h)
             if cplan.done:
                 break
             writer.flush()
@@ -584,6 +589,9 @@ def run(
                 progress(k_stop - 1, n_steps)
             if stop_requested is not None and stop_requested():
                 raise _Interrupted()
+    except RunEnded as exc:  # a unit ended the run: not a failure, the rows up to t_k stand
+        _sync(descs, c_units)
+        return end_early(plan, writer, exc, k)
     except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
         _sync(descs, c_units)
         raise fail(plan, writer, exc, k, t) from (None if isinstance(exc, (_Diverged, _Interrupted)) else exc)
@@ -592,18 +600,19 @@ def run(
     recorder.end(True, "")
     if progress is not None:
         progress(n_steps, n_steps)
+    return None
 
 
-def _fmi_error(u: Any, code: int, status: int, t: float) -> FmuError | SimulationError:
-    """The FmuError the Python engine would raise for this failed call."""
+def _fmi_error(u: Any, code: int, status: int, t: float, h: float) -> FmuError | SimulationError | RunEnded:
+    """The error the Python engine would raise for this failed call (a RunEnded for a discarded step)."""
     from fmpy.fmi1 import FMICallException
 
     if code == _ERR_LAW:
         return SimulationError(f"unit {u.name!r}: the generated C of its law failed at t = {t:.6g} s")
-
+    refused = getattr(u, "step_refused", None)
+    if code == 3 and refused is not None:  # the unit says what its doStep status means
+        return refused(t, h, status)
     inner = FMICallException(function=_ERR_FUNCS.get(code, "?"), status=status)
-    if code == 3:
-        return FmuError(f"{u.where}: doStep at t = {t:.6g} s failed: {inner}")
     return FmuError(f"{u.where}: {inner}")
 
 
