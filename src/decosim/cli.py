@@ -135,10 +135,13 @@ def _pattern(text: str) -> str:
 # -- helpers ---------------------------------------------------------------------------
 def _system(target: str, controllers: str | None = None):
     from decosim.errors import ConfigError
-    from decosim.examples import EXAMPLES, example
     from decosim.system import load_system
 
     path = Path(target)
+    if controllers is None and path.suffix.lower() == ".toml":
+        return load_system(path)  # no example's name ends in .toml (nor pays for the examples' imports)
+    from decosim.examples import EXAMPLES, example
+
     if path.suffix.lower() == ".ssp":
         from decosim.ssp import read_ssp
         from decosim.system import parse_system

@@ -75,7 +75,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 
 from decosim.errors import ConfigError, CouplingError
 from decosim.master import Master, RunPlan, UnitPlan
@@ -341,6 +340,8 @@ def _unit_step(L: LinearUnit, h: float) -> tuple[np.ndarray, np.ndarray, np.ndar
         R = np.eye(len(M)) + X + X2 / 2 + X2 @ X / 6 + X2 @ X2 / 24
         P = np.linalg.matrix_power(R, n_sub)
     else:
+        import scipy.linalg as sla  # only the exact discretisation needs it (~0.3 s to import)
+
         P = sla.expm(h * M)
     return P[:n, :n], P[:n, n : n + m], P[:n, n + m :]
 

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
-import pandas as pd
+if TYPE_CHECKING:  # pandas costs ~0.3 s to import; a run without a family never needs it
+    import pandas as pd
 
 __all__ = ["Family", "RunData", "family_of", "register_family"]
 

@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 from fmpy.fmi1 import FMICallException
 
 from decosim.errors import ConfigError, FmuError
@@ -278,6 +277,8 @@ def _linearize(
         with contextlib.suppress(FMICallException):
             fmu.terminate()
         fmu.freeInstance()
+    import scipy.linalg as sla  # only this finite-difference path needs it (~0.3 s to import)
+
     aug = np.zeros((n + m, n + m))
     aug[:n] = phi
     aug[n:, n:] = np.eye(m)

@@ -11,9 +11,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # imported where a DataFrame is asked for: a run itself never needs pandas
+    import pandas as pd
 
 __all__ = ["RunResult", "building_metrics", "to_frame"]
 
@@ -72,6 +75,8 @@ class RunResult:
 
     def to_pandas(self) -> pd.DataFrame:
         """DataFrame with ``time``, one column per signal, and ``case``."""
+        import pandas as pd
+
         df = pd.DataFrame(self.values, columns=list(self.names))
         df.insert(0, "time", self.time)
         df["case"] = self.case
@@ -85,6 +90,8 @@ class RunResult:
 
 def to_frame(results: Sequence[RunResult]) -> pd.DataFrame:
     """Stack runs into one table (rows: communication steps of every case)."""
+    import pandas as pd
+
     frames = [r.to_pandas() for r in results]
     df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     if frames:

@@ -316,6 +316,19 @@ def _stale(info: Mapping[str, Any]) -> bool:
 # --------------------------------------------------------------------------- streaming recorder
 
 
+def _arrow(column: np.ndarray) -> Any:
+    """A pyarrow array over a contiguous copy of ``column`` (float64, float32 or int32).
+
+    Built from the buffer: ``pyarrow.array`` would import pandas (~0.3 s) to
+    check for pandas objects, which a run never has.
+    """
+    import pyarrow as pa
+
+    col = np.ascontiguousarray(column)
+    kind = {"float64": pa.float64(), "float32": pa.float32(), "int32": pa.int32()}[col.dtype.name]
+    return pa.Array.from_buffers(kind, len(col), [None, pa.py_buffer(col)])
+
+
 class ParquetRecorder:
     """A :class:`~decosim.recording.Recorder` that streams one case into a parquet file.
 
@@ -420,9 +433,13 @@ class ParquetRecorder:
         self._buf, self._buffered = [], 0
         r0 = self.rows
         n = values.shape[0]
-        cols = [pa.array(self.t0 + np.arange(r0, r0 + n) * self.dt)]
-        cols += [pa.array(values[:, j]) for j in range(values.shape[1])]
-        cols.append(pa.DictionaryArray.from_arrays(np.zeros(n, dtype=np.int32), pa.array([self.case])))
+        cols = [_arrow(self.t0 + np.arange(r0, r0 + n) * self.dt)]
+        cols += [_arrow(values[:, j]) for j in range(values.shape[1])]
+        name = self.case.encode()
+        labels = pa.Array.from_buffers(
+            pa.string(), 1, [None, pa.py_buffer(np.array([0, len(name)], dtype=np.int32)), pa.py_buffer(name)]
+        )
+        cols.append(pa.DictionaryArray.from_arrays(_arrow(np.zeros(n, dtype=np.int32)), labels))
         table = pa.Table.from_arrays(cols, schema=self._schema)
         try:
             self._writer.write_table(table, row_group_size=n)

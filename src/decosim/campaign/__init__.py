@@ -13,8 +13,11 @@
 
 from __future__ import annotations
 
-from decosim.campaign.expand import Expansion, RunPlan, expand
-from decosim.campaign.spec import CampaignSpec, load_campaign, parse_campaign
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from decosim.campaign.expand import Expansion, RunPlan, expand
+    from decosim.campaign.spec import CampaignSpec, load_campaign, parse_campaign
 
 __all__ = [
     "CampaignSpec",
@@ -28,7 +31,22 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):  # the runner imports pandas and dask; load it on first use
+_LAZY = {
+    "CampaignSpec": "spec",
+    "load_campaign": "spec",
+    "parse_campaign": "spec",
+    "Expansion": "expand",
+    "RunPlan": "expand",
+    "expand": "expand",
+}
+
+
+def __getattr__(name: str):  # every part imports pydantic, pandas or dask: load it on first use
+    # (``decosim run`` registers the campaign subcommands and must not pay for them)
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f"decosim.campaign.{_LAZY[name]}"), name)
     if name == "run_campaign":
         from decosim.campaign.runner import run_campaign
 
