@@ -24,8 +24,6 @@ from decosim.records import RecordUnit, load_record
 from decosim.system import CaseSpec, ConnectionSpec, parse_system
 
 ENGINES = ["python", "native"]
-#: Engines for FMUs with Integer/Boolean ports (the native engine exchanges Real signals only so far).
-TYPED_ENGINES = ["python"]
 
 
 @pytest.fixture(scope="session")
@@ -60,7 +58,7 @@ def _ball_closed_form(t: np.ndarray, g=9.81, e=0.8, h0=1.0):
     return h, v, n
 
 
-@pytest.mark.parametrize("engine", TYPED_ENGINES)
+@pytest.mark.parametrize("engine", ENGINES)
 def test_bouncing_ball_equals_fmpy_and_the_closed_form(cfmus, engine):
     h, stop = 0.01, 3.0
     with Master([FmuUnit("ball", cfmus["Ball"])], [], h, engine=engine) as m:
@@ -79,7 +77,7 @@ def test_bouncing_ball_equals_fmpy_and_the_closed_form(cfmus, engine):
 
 
 # -- the clock: a fixed internal step -------------------------------------------------------
-@pytest.mark.parametrize("engine", TYPED_ENGINES)
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("h", [0.05, 0.15])
 def test_fixed_step_clock_at_multiples_of_its_step(cfmus, engine, h):
     stop = 0.9
@@ -198,7 +196,7 @@ def _relay(u, bias, enable, lo=0.3, hi=0.7, level=2.0, inverted=False):
     return on_, np.array(count, dtype=float), level * (1 - on_ if inverted else on_)
 
 
-@pytest.mark.parametrize("engine", TYPED_ENGINES)
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
 def test_relays_with_typed_ports_equal_the_hand_computed_switching(cfmus, engine, scheme):
     """relay1: u = ball height, bias = the ball's Integer bounce count; relay2 (String
@@ -219,6 +217,9 @@ def test_relays_with_typed_ports_equal_the_hand_computed_switching(cfmus, engine
     ]
     with Master(units, cons, h, scheme, engine=engine) as m:
         res = m.run(stop)
+    with Master(units, cons, h, scheme, engine="python" if engine == "native" else "native") as m:
+        other = m.run(stop)
+    np.testing.assert_array_equal(res.values, other.values)  # the engines agree bit for bit
     # each relay steps with its inputs at t_k (Jacobi), or with the sources' values at t_k+1
     # (Gauss-Seidel: the sources step first, relay1 before relay2, nothing interpolates)
     seen = slice(1, None) if scheme == "gauss-seidel" else slice(0, -1)

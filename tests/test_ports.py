@@ -71,12 +71,14 @@ def test_port_types_come_from_the_model_description(pyfmus):
     assert not c.real_only and not s.real_only
 
 
+@pytest.mark.parametrize("engine", ["python", "native"])
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
-def test_sources_and_sinks_step_with_typed_signals(pyfmus, ramp, tmp_path, scheme):
+def test_sources_and_sinks_step_with_typed_signals(pyfmus, ramp, tmp_path, scheme, engine):
     log = tmp_path / f"{scheme}.log"
     units, cons = _system(pyfmus, ramp, log)
-    with Master(units, cons, H, scheme, engine="auto") as m:
+    with Master(units, cons, H, scheme, engine=engine) as m:
         res = m.run(STOP)
+        assert m.last_engine == engine
     n_steps = round(STOP / H)
     # the counter: Integer and Boolean outputs recorded exactly at every point
     np.testing.assert_array_equal(res["counter.n"], 3 + np.arange(n_steps + 1))
@@ -115,11 +117,16 @@ def test_counter_equals_fmpy_simulate_fmu(pyfmus, ramp, tmp_path):
     np.testing.assert_array_equal(res["counter.odd"], ref["odd"].astype(float))
 
 
-def test_native_engine_says_why_it_cannot_run_typed_ports(pyfmus, ramp, tmp_path):
-    units, cons = _system(pyfmus, ramp, tmp_path / "n.log")
-    with Master(units, cons, H, "gauss-seidel", engine="native") as m, pytest.raises(ConfigError) as err:
-        m.run(STOP)
-    assert "Boolean and Integer ports" in str(err.value)
+def test_typed_ports_run_natively_bit_for_bit(pyfmus, ramp, tmp_path):
+    """Integer/Boolean signals through the kernel: the same rows and the same values the sink saw."""
+    out = {}
+    for engine in ("python", "native"):
+        units, cons = _system(pyfmus, ramp, tmp_path / f"{engine}.log")
+        with Master(units, cons, H, "gauss-seidel", engine="auto" if engine == "native" else engine) as m:
+            out[engine] = m.run(STOP)
+            assert m.last_engine == engine  # auto picks the kernel for typed ports now
+    np.testing.assert_array_equal(out["native"].values, out["python"].values)
+    assert (tmp_path / "native.log").read_text() == (tmp_path / "python.log").read_text()
 
 
 def test_connection_types_must_match(pyfmus, ramp, tmp_path):

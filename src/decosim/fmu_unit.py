@@ -409,34 +409,45 @@ class FmuUnit(Unit):
 
     @property
     def real_only(self) -> bool:
-        """True if every input and output port is Real (what the native engine runs)."""
+        """True if every input and output port is Real (no Integer/Boolean Get/Set calls)."""
         return not self.port_types
 
     def native_descriptor(self, timing: Any) -> Any:
         """What the native engine calls (:class:`~decosim.engine.protocol.NativeFmu`), or why not.
 
         Before the first initialisation the addresses are 0 (the engine only
-        decides then); Integer/Boolean ports, or an FMU without one of the four
-        functions the kernel calls, keep the run in Python.
+        decides then); an FMU without one of the functions the kernel calls
+        keeps the run in Python. Integer/Boolean ports travel with their layout
+        (:class:`~decosim.engine.protocol.NativeTypedPorts`).
         """
         import ctypes
 
-        from decosim.engine.protocol import NativeFmu
+        from decosim.engine.protocol import NativeFmu, NativeTypedPorts
 
-        if not self.real_only:
-            kinds = sorted(set(self.port_types.values()))
-            return f"{' and '.join(kinds)} ports (native: Real signals only)"
         fmu = self._fmu
         if fmu is None:
             return NativeFmu(0, 0, 0, 0, 0, None, None, None)
-        names = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep", "fmi2SetRealInputDerivatives")
-        missing = [fn for fn in names if not hasattr(fmu.dll, fn)]
+        names = ["fmi2SetReal", "fmi2GetReal", "fmi2DoStep", "fmi2SetRealInputDerivatives"]
+        typed = ["fmi2SetInteger", "fmi2GetInteger", "fmi2SetBoolean", "fmi2GetBoolean"]
+        missing = [fn for fn in names + (typed if not self.real_only else []) if not hasattr(fmu.dll, fn)]
         if missing:
             return f"the FMU does not export {', '.join(missing)}"
-        addr = [ctypes.cast(getattr(fmu.dll, fn), ctypes.c_void_p).value or 0 for fn in names]
+
+        def addr(fn: str) -> int:
+            return ctypes.cast(getattr(fmu.dll, fn), ctypes.c_void_p).value or 0
+
+        ports = None
+        if not self.real_only:
+            i, o = self._in, self._out
+            ports = NativeTypedPorts(
+                *[addr(fn) for fn in typed],
+                i.real, i.int, i.bool, o.real, o.int, o.bool,
+                i.int_vr, i.bool_vr, o.int_vr, o.bool_vr,
+            )  # fmt: skip
         return NativeFmu(
-            int(fmu.component or 0), *addr, self._in_vr, self._out_vr, self._der_order  # type: ignore[arg-type]
-        )
+            int(fmu.component or 0), *[addr(fn) for fn in names],  # type: ignore[arg-type]
+            self._in_vr, self._out_vr, self._der_order, ports,
+        )  # fmt: skip
 
     # -- configuration -------------------------------------------------------------
     def set_parameters(self, values: Mapping[str, Any], where: str | None = None) -> None:

@@ -23,6 +23,8 @@
 enum { KIND_FMU = 0, KIND_RECORD = 1, KIND_LAW = 2 };
 enum { FAULT_STEP = 0, FAULT_STUCK = 1, FAULT_NOISE = 2 };
 enum { ERR_NONE = 0, ERR_SETREAL = 1, ERR_GETREAL = 2, ERR_DOSTEP = 3, ERR_SETDER = 4, ERR_NONFINITE = 5, ERR_LAW = 6 };
+/* FMUs with Integer/Boolean ports (unit_t.typed) */
+enum { ERR_SETINT = 7, ERR_GETINT = 8, ERR_SETBOOL = 9, ERR_GETBOOL = 10 };
 
 /* CasADi's generated entry point: int f(const casadi_real** arg, casadi_real** res,
  * casadi_int* iw, casadi_real* w, int mem), casadi_real = double, casadi_int = long long. */
@@ -66,6 +68,22 @@ typedef struct {
     double *w;
     double ut;     /* the unit's time: t0, then t + h after each step from t */
     int32_t dirty; /* inputs or state changed since the outputs were last computed */
+    /* FMU with Integer/Boolean ports (typed = 1): every type gets one Get/Set call
+     * (Real, then Integer, then Boolean, as FmuUnit); in_vr/out_vr/der_order are the
+     * Real ports' then, in_pr... the positions of each type's ports among the bound
+     * inputs / the outputs. Integers travel as doubles (rounded half to even, as
+     * Python's round), Booleans as 0.0 / 1.0 (any non-zero input is true). */
+    int32_t typed;
+    int32_t in_nr, in_ni, in_nb, out_nr, out_ni, out_nb;
+    const int32_t *in_pr, *in_pi, *in_pb, *out_pr, *out_pi, *out_pb;
+    const fmi2ValueReference *in_vri, *in_vrb, *out_vri, *out_vrb;
+    fmi2SetIntegerTYPE *set_int;
+    fmi2GetIntegerTYPE *get_int;
+    fmi2SetBooleanTYPE *set_bool;
+    fmi2GetBooleanTYPE *get_bool;
+    double *rs;      /* scratch: max(in_nr, out_nr) Reals */
+    fmi2Integer *is; /* scratch: max(in_ni, out_ni) */
+    fmi2Boolean *bs; /* scratch: max(in_nb, out_nb) */
 } unit_t;
 
 typedef struct {
@@ -151,10 +169,58 @@ static void gather(plan_t *p, unit_t *u, int64_t k, double t)
         return -1;                   \
     } while (0)
 
+static int set_typed(plan_t *p, int32_t idx)
+{
+    unit_t *u = &p->units[idx];
+    const double *v = p->buf + u->in_start;
+    fmi2Status st;
+    if (u->in_nr) {
+        for (int32_t j = 0; j < u->in_nr; j++) u->rs[j] = v[u->in_pr[j]];
+        st = u->set_real(u->comp, u->in_vr, (size_t)u->in_nr, u->rs);
+        if (st > fmi2Warning) FAIL(ERR_SETREAL, idx, st);
+    }
+    if (u->in_ni) {
+        for (int32_t j = 0; j < u->in_ni; j++) u->is[j] = (fmi2Integer)nearbyint(v[u->in_pi[j]]);
+        st = u->set_int(u->comp, u->in_vri, (size_t)u->in_ni, u->is);
+        if (st > fmi2Warning) FAIL(ERR_SETINT, idx, st);
+    }
+    if (u->in_nb) {
+        for (int32_t j = 0; j < u->in_nb; j++) u->bs[j] = v[u->in_pb[j]] != 0.0 ? fmi2True : fmi2False;
+        st = u->set_bool(u->comp, u->in_vrb, (size_t)u->in_nb, u->bs);
+        if (st > fmi2Warning) FAIL(ERR_SETBOOL, idx, st);
+    }
+    return 0;
+}
+
+static int get_typed(plan_t *p, int32_t idx)
+{
+    unit_t *u = &p->units[idx];
+    double *y = p->buf + u->out_start;
+    fmi2Status st;
+    if (u->out_nr) {
+        st = u->get_real(u->comp, u->out_vr, (size_t)u->out_nr, u->rs);
+        if (st > fmi2Warning) FAIL(ERR_GETREAL, idx, st);
+        for (int32_t j = 0; j < u->out_nr; j++) y[u->out_pr[j]] = u->rs[j];
+    }
+    if (u->out_ni) {
+        st = u->get_int(u->comp, u->out_vri, (size_t)u->out_ni, u->is);
+        if (st > fmi2Warning) FAIL(ERR_GETINT, idx, st);
+        for (int32_t j = 0; j < u->out_ni; j++) y[u->out_pi[j]] = (double)u->is[j];
+    }
+    if (u->out_nb) {
+        st = u->get_bool(u->comp, u->out_vrb, (size_t)u->out_nb, u->bs);
+        if (st > fmi2Warning) FAIL(ERR_GETBOOL, idx, st);
+        for (int32_t j = 0; j < u->out_nb; j++) y[u->out_pb[j]] = u->bs[j] ? 1.0 : 0.0;
+    }
+    return 0;
+}
+
 static int set_inputs(plan_t *p, int32_t idx)
 {
     unit_t *u = &p->units[idx];
-    if (u->kind == KIND_FMU) {
+    if (u->kind == KIND_FMU && u->typed) {
+        if (u->in_n) return set_typed(p, idx);
+    } else if (u->kind == KIND_FMU) {
         if (u->in_n) {
             fmi2Status st = u->set_real(u->comp, u->in_vr, (size_t)u->in_n, p->buf + u->in_start);
             if (st > fmi2Warning) FAIL(ERR_SETREAL, idx, st);
@@ -176,6 +242,13 @@ static int set_slopes(plan_t *p, int32_t idx, int64_t k)
         double ahead = u->newflag[i] ? buf[j] : bk[j];
         double behind = u->newflag[i] ? bk[j] : (k > 0 ? bp[j] : bk[j]);
         u->der[i] = (ahead - behind) * u->scale[i];
+    }
+    if (u->typed) { /* derivatives of the Real inputs only */
+        if (!u->in_nr) return 0;
+        for (int32_t j = 0; j < u->in_nr; j++) u->rs[j] = u->der[u->in_pr[j]];
+        fmi2Status st = u->set_der(u->comp, u->in_vr, (size_t)u->in_nr, u->der_order, u->rs);
+        if (st > fmi2Warning) FAIL(ERR_SETDER, idx, st);
+        return 0;
     }
     fmi2Status st = u->set_der(u->comp, u->in_vr, (size_t)u->in_n, u->der_order, u->der);
     if (st > fmi2Warning) FAIL(ERR_SETDER, idx, st);
@@ -202,7 +275,9 @@ static int get_outputs(plan_t *p, int32_t idx)
 {
     unit_t *u = &p->units[idx];
     double *y = p->buf + u->out_start;
-    if (u->kind == KIND_FMU) {
+    if (u->kind == KIND_FMU && u->typed) {
+        return get_typed(p, idx);
+    } else if (u->kind == KIND_FMU) {
         fmi2Status st = u->get_real(u->comp, u->out_vr, (size_t)u->out_n, y);
         if (st > fmi2Warning) FAIL(ERR_GETREAL, idx, st);
     } else if (u->kind == KIND_RECORD) {

@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from decosim._filelock import locked
-from decosim.engine.protocol import NativeFmu, NativeLaw, NativeTable, NativeTiming
+from decosim.engine.protocol import NativeFmu, NativeLaw, NativeTable, NativeTiming, NativeTypedPorts
 from decosim.errors import ConfigError, FmuError, RunEnded, SimulationError
 from decosim.master import (
     BlockWriter,
@@ -75,7 +75,16 @@ Descriptor = NativeFmu | NativeTable | NativeLaw
 
 _KIND_FMU, _KIND_RECORD, _KIND_LAW = 0, 1, 2
 _FAULT_KINDS = {"step": 0, "stuck": 1, "noise": 2}
-_ERR_FUNCS = {1: "fmi2SetReal", 2: "fmi2GetReal", 3: "fmi2DoStep", 4: "fmi2SetRealInputDerivatives"}
+_ERR_FUNCS = {
+    1: "fmi2SetReal",
+    2: "fmi2GetReal",
+    3: "fmi2DoStep",
+    4: "fmi2SetRealInputDerivatives",
+    7: "fmi2SetInteger",
+    8: "fmi2GetInteger",
+    9: "fmi2SetBoolean",
+    10: "fmi2GetBoolean",
+}
 _ERR_NONFINITE, _ERR_LAW = 5, 6
 _CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off")
 
@@ -126,6 +135,30 @@ class _Unit(ct.Structure):
         ("w", _p),
         ("ut", _f64),
         ("dirty", _i32),
+        ("typed", _i32),
+        ("in_nr", _i32),
+        ("in_ni", _i32),
+        ("in_nb", _i32),
+        ("out_nr", _i32),
+        ("out_ni", _i32),
+        ("out_nb", _i32),
+        ("in_pr", _p),
+        ("in_pi", _p),
+        ("in_pb", _p),
+        ("out_pr", _p),
+        ("out_pi", _p),
+        ("out_pb", _p),
+        ("in_vri", _p),
+        ("in_vrb", _p),
+        ("out_vri", _p),
+        ("out_vrb", _p),
+        ("set_int", _p),
+        ("get_int", _p),
+        ("set_bool", _p),
+        ("get_bool", _p),
+        ("rs", _p),
+        ("is_", _p),
+        ("bs", _p),
     ]
 
 
@@ -449,6 +482,8 @@ def _unit_struct(cu: _Unit, up: UnitPlan, plan: RunPlan, d: Descriptor, keep: li
         cu.in_vr = ct.addressof(d.input_vr)
         cu.out_vr = ct.addressof(d.output_vr)
         cu.der_order = ct.addressof(d.derivative_order)
+        if d.typed is not None:
+            _typed_struct(cu, d.typed, keep)
     elif isinstance(d, NativeTable):
         if cu.out_n != 1 or len(d.values) < plan.n_steps + 1:
             raise ConfigError(f"unit {up.name!r}: a native table has one output and n_steps + 1 values")
@@ -480,6 +515,22 @@ def _unit_struct(cu: _Unit, up: UnitPlan, plan: RunPlan, d: Descriptor, keep: li
         cu.w = _arr(np.zeros(lib.sz_w), np.float64, keep)
         cu.ut = plan.t0
         cu.dirty = 1
+
+
+def _typed_struct(cu: _Unit, t: NativeTypedPorts, keep: list) -> None:
+    """The Integer/Boolean layout of an FMU unit (one Get/Set call per type)."""
+    cu.typed = 1
+    pos = (t.input_real, t.input_integer, t.input_boolean, t.output_real, t.output_integer, t.output_boolean)
+    cu.in_nr, cu.in_ni, cu.in_nb, cu.out_nr, cu.out_ni, cu.out_nb = (len(a) for a in pos)
+    cu.in_pr, cu.in_pi, cu.in_pb, cu.out_pr, cu.out_pi, cu.out_pb = (_arr(a, np.int32, keep) for a in pos)
+    vrs = (t.input_integer_vr, t.input_boolean_vr, t.output_integer_vr, t.output_boolean_vr)
+    keep.extend(vrs)
+    cu.in_vri, cu.in_vrb, cu.out_vri, cu.out_vrb = (ct.addressof(a) for a in vrs)
+    cu.set_int, cu.get_int = t.set_integer, t.get_integer
+    cu.set_bool, cu.get_bool = t.set_boolean, t.get_boolean
+    cu.rs = _arr(np.zeros(max(1, cu.in_nr, cu.out_nr)), np.float64, keep)
+    cu.is_ = _arr(np.zeros(max(1, cu.in_ni, cu.out_ni)), np.int32, keep)  # fmi2Integer: int
+    cu.bs = _arr(np.zeros(max(1, cu.in_nb, cu.out_nb)), np.int32, keep)  # fmi2Boolean: int
 
 
 def run(

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["NativeFmu", "NativeLaw", "NativeTable", "NativeTiming"]
+__all__ = ["NativeFmu", "NativeLaw", "NativeTable", "NativeTiming", "NativeTypedPorts"]
 
 
 @dataclass(frozen=True)
@@ -68,9 +68,12 @@ class NativeFmu:
     set_real, get_real, do_step, set_real_input_derivatives : int
         Addresses of the instance's FMI functions.
     input_vr, output_vr : ctypes array of fmi2ValueReference
-        Value references of the bound inputs (the plan's order) and of the outputs.
+        Value references of the bound inputs (the plan's order) and of the outputs
+        (with :attr:`typed`: of the Real ones only, in their order).
     derivative_order : ctypes array of fmi2Integer
-        Ones, one per bound input (first derivatives).
+        Ones, one per bound (Real) input (first derivatives).
+    typed : NativeTypedPorts or None
+        The Integer and Boolean ports; None when every port is Real.
     """
 
     component: int
@@ -81,6 +84,45 @@ class NativeFmu:
     input_vr: Any
     output_vr: Any
     derivative_order: Any
+    typed: NativeTypedPorts | None = None
+
+
+@dataclass(frozen=True)
+class NativeTypedPorts:
+    """The port layout of an FMU with Integer/Boolean ports, for one Get/Set call per type.
+
+    The kernel sets the Real bound inputs (``NativeFmu.input_vr``), then the
+    Integer ones (rounded half to even, as Python's ``round``), then the
+    Boolean ones (non-zero is true), and reads the outputs in the same order of
+    types, as :class:`~decosim.fmu_unit.FmuUnit` does; the value buffer holds
+    every type as float64 (Booleans as 0.0 / 1.0).
+
+    Attributes
+    ----------
+    set_integer, get_integer, set_boolean, get_boolean : int
+        Addresses of the instance's ``fmi2SetInteger`` ... ``fmi2GetBoolean``.
+    input_real, input_integer, input_boolean : ndarray of int
+        Positions of each type's ports among the bound inputs.
+    output_real, output_integer, output_boolean : ndarray of int
+        Positions of each type's ports among the outputs.
+    input_integer_vr, input_boolean_vr, output_integer_vr, output_boolean_vr : ctypes array
+        Value references of those ports, in the same order.
+    """
+
+    set_integer: int
+    get_integer: int
+    set_boolean: int
+    get_boolean: int
+    input_real: np.ndarray
+    input_integer: np.ndarray
+    input_boolean: np.ndarray
+    output_real: np.ndarray
+    output_integer: np.ndarray
+    output_boolean: np.ndarray
+    input_integer_vr: Any
+    input_boolean_vr: Any
+    output_integer_vr: Any
+    output_boolean_vr: Any
 
 
 @dataclass(frozen=True)
