@@ -497,8 +497,13 @@ def _register_campaign(sub: Any) -> None:
         importlib.import_module("decosim.campaign.cli").register(sub)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (exposed for docs and tests)."""
+def build_parser(for_command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser (exposed for docs and tests).
+
+    ``for_command``: the command about to be parsed; when it is one of decosim's own,
+    the campaign plug-in is not registered (its schema imports pydantic models,
+    pandas and dask: ``decosim run`` must not pay for them).
+    """
     from decosim import __version__
 
     p = _Parser(prog="decosim", description=DESCRIPTION, epilog=EPILOG, formatter_class=_Formatter)
@@ -656,7 +661,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     d.set_defaults(func=cmd_design)
 
-    _register_campaign(sub)
+    if for_command is None or for_command not in sub.choices:
+        _register_campaign(sub)
     return p
 
 
@@ -714,7 +720,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     with _crash.sigterm_raises():
         try:
-            args = build_parser().parse_args(argv)
+            first = next((a for a in argv if not a.startswith("-")), None)
+            args = build_parser(first).parse_args(argv)
         except KeyboardInterrupt:
             print("decosim: interrupted", file=sys.stderr)
             return _crash.EXIT_SIGINT

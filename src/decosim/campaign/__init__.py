@@ -13,11 +13,8 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from decosim.campaign.expand import Expansion, RunPlan, expand
-    from decosim.campaign.spec import CampaignSpec, load_campaign, parse_campaign
+from decosim.campaign.expand import Expansion, RunPlan, expand
+from decosim.campaign.spec import CampaignSpec, load_campaign, parse_campaign
 
 __all__ = [
     "CampaignSpec",
@@ -31,22 +28,7 @@ __all__ = [
 ]
 
 
-_LAZY = {
-    "CampaignSpec": "spec",
-    "load_campaign": "spec",
-    "parse_campaign": "spec",
-    "Expansion": "expand",
-    "RunPlan": "expand",
-    "expand": "expand",
-}
-
-
-def __getattr__(name: str):  # every part imports pydantic, pandas or dask: load it on first use
-    # (``decosim run`` registers the campaign subcommands and must not pay for them)
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(f"decosim.campaign.{_LAZY[name]}"), name)
+def __getattr__(name: str):  # the runner imports pandas and dask; load it on first use
     if name == "run_campaign":
         from decosim.campaign.runner import run_campaign
 
