@@ -12,6 +12,11 @@ baseline: any fmpy-based tool pays it) and ``decosim run two.toml --out DIR
 each from spawn to exit (``time.perf_counter``). The table gives the median and
 the best of each and the ratio of medians; the target is <= 2x.
 
+Both commands run with compiled bytecode cached, as in an installed package
+(``PYTHONDONTWRITEBYTECODE`` unset, ``PYTHONPYCACHEPREFIX`` a temporary folder,
+one warm-up run of each first): without it every decosim module is compiled
+from source at each start (about 1 s here), which says nothing about decosim.
+
 ``--importtime`` also prints the slowest top-level imports of one ``decosim run``
 (``python -X importtime``), to see what the start-up costs.
 
@@ -23,6 +28,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -45,9 +51,12 @@ def write_system(folder: Path, stop: float) -> Path:
     return path
 
 
+ENV = dict(os.environ)
+
+
 def timed(cmd: list[str], cwd: Path) -> float:
     t = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False, env=ENV)
     dt = time.perf_counter() - t
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
@@ -57,7 +66,7 @@ def timed(cmd: list[str], cwd: Path) -> float:
 def importtime(cmd: list[str], cwd: Path, top: int = 15) -> str:
     """The ``top`` slowest top-level imports (cumulative) of one process."""
     proc = subprocess.run(
-        [cmd[0], "-X", "importtime", *cmd[1:]], cwd=cwd, capture_output=True, text=True, check=False
+        [cmd[0], "-X", "importtime", *cmd[1:]], cwd=cwd, capture_output=True, text=True, check=False, env=ENV
     )
     rows = []
     for line in proc.stderr.splitlines():
@@ -85,10 +94,13 @@ def main(argv: list[str] | None = None) -> int:
     kernel_path()
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp:
         folder = Path(tmp)
+        ENV.pop("PYTHONDONTWRITEBYTECODE", None)
+        ENV["PYTHONPYCACHEPREFIX"] = str(folder / "pycache")
         system = write_system(folder, args.stop)
         base_cmd = [sys.executable, "-c", "import fmpy"]
         runs = []
         bases = []
+        timed(base_cmd, folder)  # warm-up: bytecode compiled and cached
         timed([sys.executable, "-c", RUN, "run", str(system), "--out", "warm", "--no-progress"], folder)
         for i in range(args.repeat):
             bases.append(timed(base_cmd, folder))
