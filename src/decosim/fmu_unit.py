@@ -1,11 +1,22 @@
 """An FMI 2.0 Co-Simulation FMU as a :class:`~decosim.units.Unit`, through fmpy.
 
-Every FMI call goes through fmpy's checked call path (``FMU2Slave.fmi2*``
-raise :class:`fmpy.fmi1.FMICallException` for a status worse than warning); this
-module turns those into :class:`~decosim.errors.FmuError` naming the instance,
-the call and the time. Value references and value buffers are ctypes arrays
-built once at :meth:`FmuUnit.bind`, so a step costs one ``fmi2SetReal``, one
-``fmi2DoStep`` and one ``fmi2GetReal``.
+Set-up and tear-down calls (instantiate, setupExperiment, initialization mode,
+start values, reset, terminate) go through fmpy's checked wrappers
+(``FMU2Slave.*`` raise :class:`fmpy.fmi1.FMICallException` for a status worse
+than warning). The per-step calls (``fmi2SetReal``, ``fmi2GetReal``,
+``fmi2SetRealInputDerivatives``, ``fmi2DoStep``) are made through ctypes
+prototypes of the FMU's own function pointers with every argument prebuilt
+(component, value-reference array, count, value array): one checked call path
+with fmpy's rule (a status worse than warning fails), without fmpy's per-call
+Python wrapper. Every failure is an :class:`~decosim.errors.FmuError` naming the
+instance and the call (``doStep`` also the time; the master adds the time and
+step of any failure). So a step costs one ``fmi2SetReal``, one ``fmi2DoStep``
+and one ``fmi2GetReal``.
+
+During a Python-engine run the master lends the unit its value buffer
+(:meth:`FmuUnit.attach`): the FMU then reads its inputs from, and writes its
+outputs straight into, the master's buffer (no copies), and an output read
+with no ``set``/``doStep`` since the last read returns the values already there.
 
 Start values are checked against the FMU's own model description
 (:func:`decosim.fmu_params.check_parameters`: name, causality, type, declared
@@ -35,6 +46,8 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import ctypes as ct
+import functools
 import logging
 import math
 import os
@@ -83,6 +96,25 @@ def _extract_once(path: Path) -> str:
 
 _logger = logging.getLogger("decosim.fmu")
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+_WARNING = 1  # fmpy's rule: a status above fmi2Warning fails the call
+
+#: ctypes prototypes of the per-step FMI 2.0 calls, every pointer argument a ``void*``
+#: (prebuilt ``c_void_p`` objects pass without conversion).
+_SETGET_REAL = ct.CFUNCTYPE(ct.c_int, ct.c_void_p, ct.c_void_p, ct.c_size_t, ct.c_void_p)
+_SET_DERIVATIVES = ct.CFUNCTYPE(ct.c_int, ct.c_void_p, ct.c_void_p, ct.c_size_t, ct.c_void_p, ct.c_void_p)
+_DO_STEP = ct.CFUNCTYPE(ct.c_int, ct.c_void_p, ct.c_double, ct.c_double, ct.c_int)
+
+
+def _raw(dll: Any, name: str, proto: Any) -> Any:
+    """``name`` of ``dll`` as a ctypes function of prototype ``proto``."""
+    return proto(ct.cast(getattr(dll, name), ct.c_void_p).value)
+
+
+def _address(a: Any) -> ct.c_void_p:
+    """``void*`` to a ctypes array or a contiguous float64 numpy array."""
+    if isinstance(a, np.ndarray):
+        return ct.c_void_p(a.ctypes.data)
+    return ct.c_void_p(ct.addressof(a))
 
 
 class _FmuLog:
@@ -340,6 +372,8 @@ class FmuUnit(Unit):
         self._out = _TypedPorts([self._vars[n] for n in self.outputs])
         self._out_np = np.zeros(len(self.outputs))
         self._out_vr, self._out_val = self._out.real_vr, self._out.real_val
+        self._att: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # lent by the master
+        self._y_ok = False  # outputs in the attached buffer are current (attached only)
         self.bind(self.inputs)
 
     def _check_port_map(self, md: Any, port_map: Mapping[str, str]) -> dict[str, str]:
@@ -481,6 +515,7 @@ class FmuUnit(Unit):
             raise ConfigError(
                 f"{self.where}: {unknown} are not Real, Integer or Boolean inputs of {self.path.name}"
             )
+        self.detach()
         self._bound = tuple(inputs)
         self._in = _TypedPorts([self._vars[k] for k in inputs])
         n = len(inputs)
@@ -491,6 +526,8 @@ class FmuUnit(Unit):
         self._der_val = (fmi2Real * nr)()
         self._der_np = np.ctypeslib.as_array(self._der_val) if nr else np.zeros(0)
         self._der_order = (fmi2Integer * nr)(*([1] * nr))
+        if self._fmu is not None and self._initialized:
+            self._build_calls()
 
     # -- lifecycle -----------------------------------------------------------------
     def _fmu_says(self, mark: int) -> str:
@@ -642,56 +679,136 @@ class FmuUnit(Unit):
         self._call("enterInitializationMode", fmu.enterInitializationMode)
         self._call("exitInitializationMode", fmu.exitInitializationMode)
         self._initialized = True
-        self._set = fmu.fmi2SetReal
-        self._get = fmu.fmi2GetReal
+        self._att = None  # a new run: the master attaches again if it wants to
         self._typed_calls = {
             "set_int": fmu.fmi2SetInteger, "get_int": fmu.fmi2GetInteger,
             "set_bool": fmu.fmi2SetBoolean, "get_bool": fmu.fmi2GetBoolean,
         }  # fmt: skip
-        self._step = fmu.fmi2DoStep
-        self._setder = fmu.fmi2SetRealInputDerivatives
+        self._build_calls()
+
+    def _build_calls(self) -> None:
+        """The per-step FMI calls with every argument bound (own value arrays, or the attached buffer)."""
+        fmu = self._fmu
+        assert fmu is not None
+        comp = ct.c_void_p(fmu.component)
+        set_real = _raw(fmu.dll, "fmi2SetReal", _SETGET_REAL)
+        get_real = _raw(fmu.dll, "fmi2GetReal", _SETGET_REAL)
+        set_der = _raw(fmu.dll, "fmi2SetRealInputDerivatives", _SET_DERIVATIVES)
+        self._c_comp = comp
         self._comp = fmu.component
+        self._c_step = _raw(fmu.dll, "fmi2DoStep", _DO_STEP)
+        n_in, n_out = ct.c_size_t(self._in.n_real), ct.c_size_t(self._out.n_real)
+        in_vr, out_vr, order = _address(self._in_vr), _address(self._out_vr), _address(self._der_order)
+        att = self._att
+        ins, outs, ders = (self._in_val, self._out_val, self._der_val) if att is None else att
+        self._c_set = functools.partial(set_real, comp, in_vr, n_in, _address(ins))
+        self._c_get = functools.partial(get_real, comp, out_vr, n_out, _address(outs))
+        self._c_setder = functools.partial(set_der, comp, in_vr, n_in, order, _address(ders))
+        # the views the calls read and write
+        self._in_cur = self._in_np if att is None else att[0]
+        self._out_cur = self._out.real_np if att is None else att[1]
+        self._der_cur = self._der_np if att is None else att[2]
+        self._y_ok = False
+
+    def attach(self, inputs: np.ndarray, outputs: np.ndarray, derivatives: np.ndarray) -> bool:
+        """Read inputs from and write outputs into the master's buffer (a Python-engine run).
+
+        Parameters
+        ----------
+        inputs, outputs : ndarray
+            Contiguous float64 views of the master's buffer holding this unit's
+            bound inputs and its outputs; :meth:`set_inputs` given ``inputs``
+            itself and :meth:`get_outputs` then copy nothing.
+        derivatives : ndarray
+            Contiguous float64 array for :meth:`set_input_derivatives`.
+
+        Returns
+        -------
+        bool
+            False (nothing changed) unless every bound input and output is Real
+            and the unit is initialised; :meth:`detach` (or the next
+            :meth:`initialize`/:meth:`bind`) restores the unit's own arrays.
+        """
+        ok = (
+            self._fmu is not None
+            and self._initialized
+            and self._in.all_real
+            and self._out.all_real
+            and all(
+                a.dtype == np.float64 and a.flags.c_contiguous and a.size == n
+                for a, n in ((inputs, self._in_n), (outputs, len(self.outputs)), (derivatives, self._in_n))
+            )
+        )
+        if not ok:
+            return False
+        self._att = (inputs, outputs, derivatives)
+        self._build_calls()
+        return True
+
+    def detach(self) -> None:
+        """Use the unit's own value arrays again (after :meth:`attach`)."""
+        if self._att is not None:
+            self._att = None
+            if self._fmu is not None and self._initialized:
+                self._build_calls()
+        self._y_ok = False
+
+    def _failed(self, call: str, status: int) -> FmuError:
+        return FmuError(f"{self.where}: {FMICallException(function=call, status=status)}")
 
     def set_inputs(self, values: np.ndarray) -> None:
         """One ``fmi2SetReal`` of the bound inputs (plus one Set call per other type bound)."""
         if not self._in_n:
             return
+        self._y_ok = False
         ports = self._in
+        if ports.all_real:
+            if values is not self._in_cur:
+                self._in_cur[:] = values
+            status = self._c_set()
+            if status > _WARNING:
+                raise self._failed("fmi2SetReal", status)
+            return
+        if ports.n_real:
+            self._in_np[:] = values[ports.real]
+            status = self._c_set()
+            if status > _WARNING:
+                raise self._failed("fmi2SetReal", status)
         try:
-            if ports.all_real:
-                self._in_np[:] = values
-                self._set(self._comp, self._in_vr, self._in_n, self._in_val)
-                return
-            if ports.n_real:
-                self._in_np[:] = values[ports.real]
-                self._set(self._comp, self._in_vr, ports.n_real, self._in_val)
             ports.set_others(self._comp, self._typed_calls, values)
         except FMICallException as exc:
             raise FmuError(f"{self.where}: {exc}") from exc
 
     def set_input_derivatives(self, values: np.ndarray) -> None:
         """One ``fmi2SetRealInputDerivatives`` (order 1) of the bound inputs."""
-        nr = self._in.n_real
-        if nr:
-            self._der_np[:] = values if self._in.all_real else values[self._in.real]
-            try:
-                self._setder(self._comp, self._in_vr, nr, self._der_order, self._der_val)
-            except FMICallException as exc:
-                raise FmuError(f"{self.where}: {exc}") from exc
+        if self._in.n_real:
+            if values is not self._der_cur:
+                self._der_cur[:] = values if self._in.all_real else values[self._in.real]
+            status = self._c_setder()
+            if status > _WARNING:
+                raise self._failed("fmi2SetRealInputDerivatives", status)
 
     def get_outputs(self) -> np.ndarray:
         """One ``fmi2GetReal`` of the Real outputs (plus one Get per other type), as float64.
 
-        Returns a view that the next call overwrites; copy to keep.
+        Returns a view that the next call overwrites; copy to keep. Attached
+        (:meth:`attach`), the view is the master's buffer and a read with no
+        set or step since the last one makes no call.
         """
+        if self._y_ok:
+            return self._out_cur
         ports = self._out
+        if ports.n_real:
+            status = self._c_get()
+            if status > _WARNING:
+                raise self._failed("fmi2GetReal", status)
+        if ports.all_real:
+            if self._att is not None:
+                self._y_ok = True
+            return self._out_cur
+        if ports.n_real:
+            self._out_np[ports.real] = ports.real_np
         try:
-            if ports.n_real:
-                self._get(self._comp, self._out_vr, ports.n_real, self._out_val)
-            if ports.all_real:
-                return ports.real_np
-            if ports.n_real:
-                self._out_np[ports.real] = ports.real_np
             ports.get_others(self._comp, self._typed_calls, self._out_np)
         except FMICallException as exc:
             raise FmuError(f"{self.where}: {exc}") from exc
@@ -707,11 +824,12 @@ class FmuUnit(Unit):
         FmuError
             Any other status worse than warning, with the FMU's messages.
         """
-        mark = self._log.mark if self._log is not None else 0
-        try:
-            self._step(self._comp, t, h, 1)
-        except FMICallException as exc:
-            raise self.step_refused(t, h, exc.status, mark) from None
+        self._y_ok = False
+        log = self._log
+        mark = log.mark if log is not None else 0
+        status = self._c_step(self._c_comp, t, h, 1)
+        if status > _WARNING:
+            raise self.step_refused(t, h, status, mark)
 
     def step_refused(self, t: float, h: float, status: int, mark: int | None = None) -> RunEnded | FmuError:
         """What ``fmi2DoStep(t, h)`` returning ``status`` means (both engines ask this).
@@ -774,3 +892,5 @@ class FmuUnit(Unit):
             finally:
                 fmu.freeInstance()
             self._initialized = self._used = False
+            self._att = None
+            self._y_ok = False

@@ -70,6 +70,7 @@ from __future__ import annotations
 import fnmatch
 import inspect
 import logging
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -832,6 +833,127 @@ def _first_bad(plan: RunPlan, osl: slice, y: np.ndarray, step: int) -> _Diverged
 
 
 # --------------------------------------------------------------------------- Python executor
+class _UnitOps:
+    """One unit's per-step operations in the Python executor, every argument bound once.
+
+    Built per run from the unit's :class:`UnitPlan`: views of the value buffer
+    for its inputs and outputs (lent to the unit through :meth:`Unit.attach`),
+    the connection gather (one ``take`` into the input view, then factor,
+    offset and fault manipulators, in that order) and the input slopes
+    (two ``take`` from the stacked buffer history, a subtraction and a scaling).
+    The operations are closures so that the loop only calls them.
+    """
+
+    __slots__ = ("gather", "gather_set", "pre_jacobi", "read", "step", "step_gs", "visit", "visit_set")
+
+    def __init__(
+        self, p: UnitPlan, plan: RunPlan, hist: np.ndarray, manips: Sequence[Any], slots: Sequence[int]
+    ) -> None:
+        u = p.unit
+        size = plan.size
+        buf = hist[0]
+        flat = hist.reshape(-1)
+        isl, osl = p.inputs, p.outputs
+        iv, yv = buf[isl], buf[osl]
+        der = np.zeros(isl.stop - isl.start)
+        u.attach(iv, yv, der)
+        set_in, get_out, set_der, do_step = u.set_inputs, u.get_outputs, u.set_input_derivatives, u.do_step
+        src = np.asarray(p.sources, dtype=np.intp)
+        fac, ofs = p.factor, p.offset
+        mans = tuple((slots[j], manips[j]) for j in p.faults)
+        take, ftake = buf.take, flat.take
+        multiply, add, subtract = np.multiply, np.add, np.subtract
+        mv = memoryview(yv)
+        isfinite = math.isfinite
+
+        def gather(t: float) -> None:  # connected inputs of t_k into the input view
+            if fac is None:
+                take(src, out=iv, mode="clip")
+            else:
+                multiply(take(src, mode="clip"), fac, out=iv)
+            if ofs is not None:
+                add(iv, ofs, out=iv)
+            for slot, m in mans:
+                buf[slot] = m(t, buf[slot])
+
+        def read(k: int) -> None:  # outputs into the buffer; non-finite values end the run
+            y = get_out()
+            if y is not yv:
+                yv[:] = y
+            if not isfinite(sum(mv)) and not np.isfinite(yv).all():  # the sum: a cheap first test
+                raise _first_bad(plan, osl, yv.copy(), k)
+
+        def visit(k: int, t: float) -> None:
+            read(k)
+
+        def visit_set(k: int, t: float) -> None:
+            gather(t)
+            set_in(iv)
+            read(k)
+
+        def gather_only(k: int, t: float) -> None:
+            gather(t)
+
+        def gather_set(k: int, t: float) -> None:
+            gather(t)
+            set_in(iv)
+
+        interp = p.interpolation
+        if interp is not None:
+            # flat indices into hist = [buf, b_k or b_prev, b_prev or b_k] by parity of k:
+            # b_k is row 1 + k % 2, b_prev row 2 - k % 2
+            fresh, scale = interp.fresh, np.asarray(interp.scale, dtype=float)
+            ahead, behind = [], []
+            for par in (0, 1):
+                rk, rp = (1 + par) * size + src, (2 - par) * size + src
+                ahead.append(np.where(fresh, src, rk).astype(np.intp))
+                behind.append(np.where(fresh, rk, rp).astype(np.intp))
+            ahead_t, behind_t = tuple(ahead), tuple(behind)
+
+            def slopes(k: int) -> None:
+                par = k & 1
+                subtract(ftake(ahead_t[par], mode="clip"), ftake(behind_t[par], mode="clip"), out=der)
+                multiply(der, scale, out=der)
+                set_der(der)
+
+        ft = p.feedthrough
+        if not p.continuous or interp is not None:
+            # sampled units step with their t_k inputs; interpolating FMUs get them at
+            # t_k plus the slope towards t_k+1
+            if interp is None and ft:
+
+                def step_gs(k: int, t: float) -> None:
+                    do_step(t, plan.step)
+                    read(k + 1)
+
+            else:
+
+                def step_gs(k: int, t: float) -> None:
+                    if not ft:
+                        set_in(iv)
+                    if interp is not None:
+                        slopes(k)
+                    do_step(t, plan.step)
+                    read(k + 1)
+
+        else:
+
+            def step_gs(k: int, t: float) -> None:
+                gather(t)  # the newest values, held over the step
+                set_in(iv)
+                do_step(t, plan.step)
+                read(k + 1)
+
+        def pre_jacobi(k: int, t: float) -> None:
+            if not ft:
+                set_in(iv)  # gathered at t_k above
+            if interp is not None:
+                slopes(k)
+
+        self.gather, self.gather_set, self.visit, self.visit_set = gather_only, gather_set, visit, visit_set
+        self.read, self.step, self.step_gs, self.pre_jacobi = read, do_step, step_gs, pre_jacobi
+
+
 def run_python(
     *,
     plan: RunPlan,
@@ -843,42 +965,22 @@ def run_python(
 
     Returns the :class:`~decosim.errors.RunEnded` of a unit that ended the run
     early (the recorder is ended with its message), else None.
+
+    The buffer lives in row 0 of a ``(3, size)`` array whose rows 1 and 2 hold
+    the buffer at ``t_k`` and ``t_k-1`` (alternating with the parity of ``k``),
+    so the input slopes are two gathers from fixed flat indices; every unit's
+    operations are closures over fixed views (:class:`_UnitOps`), and no
+    per-step object is created beyond NumPy's temporaries.
     """
     h, t0, n_steps = plan.step, plan.t0, plan.n_steps
     every = plan.record.every
     R = plan.record.block_rows
-    buf = np.zeros(plan.size)
-    b_k = np.zeros(plan.size)  # buffer at t_k (after resolution)
-    b_prev = np.zeros(plan.size)  # buffer at t_k-1
+    hist = np.zeros((3, plan.size))
+    buf = hist[0]
+    rows = (hist[1], hist[2])  # b_k is rows[k % 2], b_prev rows[1 - k % 2]
+    interpolating = any(p.interpolation is not None for p in plan.units)
     manips = [make_manipulator(f.spec) for f in plan.faults]
     slots = [f.slot for f in plan.faults]
-    # local tuples of the named fields (attribute access is the loop's main cost)
-    units = [
-        (
-            p.unit,
-            p.inputs,
-            p.sources,
-            p.factor,
-            p.offset,
-            p.outputs,
-            tuple((slots[j], manips[j]) for j in p.faults),
-            p.feedthrough,
-            None if p.interpolation is None else (p.interpolation.scale, p.interpolation.fresh),
-            p.continuous,
-            np.zeros(p.outputs.stop - p.outputs.start),  # zeros . y is nan iff y has inf/nan
-        )
-        for p in plan.units
-    ]
-    visits = [(units[v.unit], v.sets_inputs) for v in plan.visits]
-    held = [units[i] for i in plan.held]
-    # refreshed inputs are set at once unless the unit gathers and sets them again before
-    # its step anyway (Gauss-Seidel, continuous, no interpolation)
-    refresh = [
-        (units[i], jacobi_ or not plan.units[i].continuous or plan.units[i].interpolation is not None)
-        for i in plan.refresh
-        for jacobi_ in (plan.jacobi,)
-    ]
-    step_order = [units[i] for i in plan.step_order]
     rec_idx = plan.record.index
     rec_ok = rec_idx >= 0
     all_rec = bool(rec_ok.all())
@@ -886,54 +988,36 @@ def run_python(
     jacobi = plan.jacobi
     writer = BlockWriter(plan, recorder)
     block = writer.block
-
-    def gather(up, t: float, source: np.ndarray) -> None:
-        _, isl, src, fac, ofs, _, mans, _, _, _, _ = up
-        vals = source[src]
-        if fac is not None:
-            vals = vals * fac
-        if ofs is not None:
-            vals = vals + ofs
-        buf[isl] = vals
-        for slot, m in mans:
-            buf[slot] = m(t, buf[slot])
-
-    def slopes(up, k: int) -> np.ndarray:
-        scale, new = up[8]
-        src = up[2]
-        ahead = np.where(new, buf[src], b_k[src])
-        behind = np.where(new, b_k[src], b_prev[src] if k > 0 else b_k[src])
-        return (ahead - behind) * scale
-
     k = 0
     t = t0
     try:
         prepare_units(plan)
+        ops = [_UnitOps(p, plan, hist, manips, slots) for p in plan.units]
+        # 1. resolution: the visits, then the held inputs, then the refreshed ones; refreshed
+        # inputs are set at once unless the unit gathers and sets them again before its
+        # step anyway (Gauss-Seidel, continuous, no interpolation)
+        resolve = [ops[v.unit].visit_set if v.sets_inputs else ops[v.unit].visit for v in plan.visits]
+        resolve += [ops[i].gather for i in plan.held]
+        for i in plan.refresh:
+            q = plan.units[i]
+            sets = jacobi or not q.continuous or q.interpolation is not None
+            resolve.append(ops[i].gather_set if sets else ops[i].gather)
+        ordered = [ops[i] for i in plan.step_order]
+        steps_gs = [o.step_gs for o in ordered]
+        pre_j = [o.pre_jacobi for o in ordered]
+        steps_j = [o.step for o in ordered]
+        reads_j = [o.read for o in ordered]
         while True:
             t = t0 + k * h
             # 1. resolve signals at t_k
-            for up, sets in visits:
-                u = up[0]
-                if sets:
-                    gather(up, t, buf)
-                    u.set_inputs(buf[up[1]])
-                y = u.get_outputs()
-                if up[10].dot(y) != 0.0:
-                    raise _first_bad(plan, up[5], y, k)
-                buf[up[5]] = y
-            for up in held:  # inputs of units without feedthrough, at t_k
-                gather(up, t, buf)
-            for up, sets in refresh:  # inputs read before their source was resolved, again at t_k
-                gather(up, t, buf)
-                if sets:
-                    up[0].set_inputs(buf[up[1]])
+            for op in resolve:
+                op(k, t)
             # 2. record
             if k % every == 0:
-                row = block[writer.filled]
                 if all_rec:
-                    row[:] = buf[rec_idx]
+                    buf.take(rec_idx, out=block[writer.filled], mode="clip")
                 else:
-                    row[rec_ok] = buf[rec_src]
+                    block[writer.filled][rec_ok] = buf[rec_src]
                 writer.filled += 1
                 if writer.filled == R and k < n_steps:  # block boundary
                     writer.flush()
@@ -943,46 +1027,29 @@ def run_python(
                         raise _Interrupted()
             if k == n_steps:
                 break
-            b_prev, b_k = b_k, b_prev
-            b_k[:] = buf
+            if interpolating:  # the buffer at t_k (and, at the start, at "t_-1")
+                rows[k & 1][:] = buf
+                if k == 0:
+                    rows[1][:] = buf
             # 3. step
             if jacobi:
-                for up in step_order:
-                    u, isl, _, _, _, _, _, ft, interp, _, _ = up
-                    if not ft:
-                        u.set_inputs(buf[isl])  # gathered at t_k above
-                    if interp is not None:
-                        u.set_input_derivatives(slopes(up, k))
-                for up in step_order:
-                    up[0].do_step(t, h)
-                for up in step_order:  # every output at t_k+1 before resolving
-                    y = up[0].get_outputs()
-                    if up[10].dot(y) != 0.0:
-                        raise _first_bad(plan, up[5], y, k + 1)
-                    buf[up[5]] = y
+                for op in pre_j:
+                    op(k, t)
+                for st in steps_j:
+                    st(t, h)
+                for rd in reads_j:  # every output at t_k+1 before resolving
+                    rd(k + 1)
             else:
-                for up in step_order:
-                    u, isl, _, _, _, osl, _, ft, interp, cont, zo = up
-                    if not cont or interp is not None:
-                        # sampled units step with their t_k inputs; interpolating
-                        # FMUs get them at t_k plus the slope towards t_k+1
-                        if not ft:
-                            u.set_inputs(buf[isl])
-                        if interp is not None:
-                            u.set_input_derivatives(slopes(up, k))
-                    else:
-                        gather(up, t, buf)  # the newest values, held over the step
-                        u.set_inputs(buf[isl])
-                    u.do_step(t, h)
-                    y = u.get_outputs()
-                    if zo.dot(y) != 0.0:
-                        raise _first_bad(plan, osl, y, k + 1)
-                    buf[osl] = y
+                for op in steps_gs:
+                    op(k, t)
             k += 1
     except RunEnded as exc:  # a unit ended the run: not a failure, the rows up to t_k stand
         return end_early(plan, writer, exc, k)
     except (Exception, KeyboardInterrupt) as exc:  # keep what was computed, whatever failed
         raise fail(plan, writer, exc, k, t) from (None if isinstance(exc, (_Diverged, _Interrupted)) else exc)
+    finally:
+        for p in plan.units:
+            p.unit.detach()
     writer.flush()
     recorder.end(True, "")
     if progress is not None:

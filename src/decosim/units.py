@@ -87,6 +87,22 @@ class Unit(ABC):
     def terminate(self) -> None:  # noqa: B027 - optional hook
         """Release resources; called once, also after a failure."""
 
+    def attach(self, inputs: np.ndarray, outputs: np.ndarray, derivatives: np.ndarray) -> bool:
+        """Offer the master's buffer for the coming run (the Python engine; optional).
+
+        ``inputs`` and ``outputs`` are contiguous float64 views of the master's
+        value buffer holding this unit's bound inputs and its outputs,
+        ``derivatives`` an array the master fills with input derivatives. A
+        unit that accepts returns True; then :meth:`get_outputs` returns
+        ``outputs`` itself, written in place, and :meth:`set_inputs` /
+        :meth:`set_input_derivatives` given ``inputs`` / ``derivatives`` may
+        skip copying them. Results must not change. Default: decline.
+        """
+        return False
+
+    def detach(self) -> None:  # noqa: B027 - optional hook
+        """Stop using the buffers of :meth:`attach` (the master calls it after every run)."""
+
     def port_type(self, var: str) -> str:
         """FMI type of input or output ``var`` (``"Real"`` unless :attr:`port_types` says otherwise)."""
         return self.port_types.get(var, "Real")
@@ -114,6 +130,8 @@ class PythonUnit(Unit):
         self.name = name
         self.u = np.zeros(len(self.inputs))
         self._pos = np.arange(len(self.inputs))
+        self._contiguous = True
+        self._dirty = True
         self.y = np.zeros(len(self.outputs))
         self.t = 0.0
 
@@ -127,7 +145,7 @@ class PythonUnit(Unit):
 
     def set_inputs(self, values: np.ndarray) -> None:
         """Store the bound inputs (outputs are recomputed when next read)."""
-        if getattr(self, "_contiguous", False):
+        if self._contiguous:
             self.u[:] = values
         else:
             self.u[self._pos] = values

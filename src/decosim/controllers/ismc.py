@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from operator import mul
 from typing import Any
 
 import numpy as np
@@ -220,6 +221,7 @@ class IsmcController(PythonUnit):
             self._k1 = tuple(float(v) for v in params.k[0])
             self._g1 = tuple(float(v) for v in self._Gz[0])
             self._m1 = tuple(float(v) for v in self._M[0])
+            self._mu0, self._mu_x, self._beta = float(params.mu0), float(params.mu_x), float(params.beta)
         super().__init__(name)
 
     def initialize(self, t0: float, t_stop: float) -> None:
@@ -231,17 +233,21 @@ class IsmcController(PythonUnit):
 
     def output(self, t: float, u: np.ndarray) -> np.ndarray:
         """``[u, sigma, u_lin, u_ism]`` for the state ``u`` (this unit's inputs)."""
-        p = self.params
         if self._scalar:
+            # plain floats, left-to-right sums (the per-step cost is Python overhead);
+            # sum(map(mul, a, b)) adds the same products in the same order as a loop
             x = u.tolist()
-            u_lin = sum(a * b for a, b in zip(self._k1, x, strict=True))
-            gx = sum(a * b for a, b in zip(self._g1, x, strict=True))
-            sigma = 0.0 if self._gx0 is None else gx - self._gx0 - self._i1
-            mu = p.mu0
-            if p.mu_x:
-                mu += p.mu_x * math.sqrt(sum(v * v for v in x[: self._n]))
-            u_ism = -mu * sigma / (abs(sigma) + p.beta)
+            u_lin = sum(map(mul, self._k1, x))
+            gx = sum(map(mul, self._g1, x))
+            gx0 = self._gx0
+            sigma = 0.0 if gx0 is None else gx - gx0 - self._i1
+            mu = self._mu0
+            if self._mu_x:
+                xs = x[: self._n]
+                mu += self._mu_x * math.sqrt(sum(map(mul, xs, xs)))
+            u_ism = -mu * sigma / (abs(sigma) + self._beta)
             return np.array((u_lin + u_ism, sigma, u_lin, u_ism))
+        p = self.params
         u_lin = p.k @ u
         gx = self._Gz @ u
         sigma = np.zeros(self._m) if self._gx0 is None else gx - self._gx0 - self._integral
@@ -290,8 +296,8 @@ class IsmcController(PythonUnit):
         if self._scalar:
             x = u.tolist()
             if self._gx0 is None:
-                self._gx0 = sum(a * b for a, b in zip(self._g1, x, strict=True))
-            self._i1 += h * sum(a * b for a, b in zip(self._m1, x, strict=True))
+                self._gx0 = sum(map(mul, self._g1, x))
+            self._i1 += h * sum(map(mul, self._m1, x))
             return
         if self._gx0 is None:
             self._gx0 = self._Gz @ u
