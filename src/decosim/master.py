@@ -842,12 +842,30 @@ class _UnitOps:
     offset and fault manipulators, in that order) and the input slopes
     (two ``take`` from the stacked buffer history, a subtraction and a scaling).
     The operations are closures so that the loop only calls them.
+    ``reads_after_step`` False (:func:`_outputs_read_before_visit`): the step
+    does not read the outputs back; the unit's next visit does.
     """
 
-    __slots__ = ("gather", "gather_set", "pre_jacobi", "read", "step", "step_gs", "visit", "visit_set")
+    __slots__ = (
+        "gather",
+        "gather_set",
+        "pre_jacobi",
+        "read",
+        "step",
+        "step_gs",
+        "visit",
+        "visit_after_read",
+        "visit_set",
+    )
 
     def __init__(
-        self, p: UnitPlan, plan: RunPlan, hist: np.ndarray, manips: Sequence[Any], slots: Sequence[int]
+        self,
+        p: UnitPlan,
+        plan: RunPlan,
+        hist: np.ndarray,
+        manips: Sequence[Any],
+        slots: Sequence[int],
+        reads_after_step: bool,
     ) -> None:
         u = p.unit
         size = plan.size
@@ -861,12 +879,15 @@ class _UnitOps:
         src = np.asarray(p.sources, dtype=np.intp)
         fac, ofs = p.factor, p.offset
         mans = tuple((slots[j], manips[j]) for j in p.faults)
+        n_src = len(src)
         take, ftake = buf.take, flat.take
         multiply, add, subtract = np.multiply, np.add, np.subtract
         mv = memoryview(yv)
         isfinite = math.isfinite
 
         def gather(t: float) -> None:  # connected inputs of t_k into the input view
+            if not n_src:
+                return
             if fac is None:
                 take(src, out=iv, mode="clip")
             else:
@@ -885,6 +906,10 @@ class _UnitOps:
 
         def visit(k: int, t: float) -> None:
             read(k)
+
+        def visit_after_read(k: int, t: float) -> None:  # read back after its step, untouched since
+            if not k:
+                read(k)
 
         def visit_set(k: int, t: float) -> None:
             gather(t)
@@ -920,11 +945,10 @@ class _UnitOps:
         if not p.continuous or interp is not None:
             # sampled units step with their t_k inputs; interpolating FMUs get them at
             # t_k plus the slope towards t_k+1
-            if interp is None and ft:
+            if interp is None and ft and not reads_after_step:
 
                 def step_gs(k: int, t: float) -> None:
                     do_step(t, plan.step)
-                    read(k + 1)
 
             else:
 
@@ -934,7 +958,8 @@ class _UnitOps:
                     if interp is not None:
                         slopes(k)
                     do_step(t, plan.step)
-                    read(k + 1)
+                    if reads_after_step:
+                        read(k + 1)
 
         else:
 
@@ -951,7 +976,51 @@ class _UnitOps:
                 slopes(k)
 
         self.gather, self.gather_set, self.visit, self.visit_set = gather_only, gather_set, visit, visit_set
+        self.visit_after_read = visit_after_read
         self.read, self.step, self.step_gs, self.pre_jacobi = read, do_step, step_gs, pre_jacobi
+
+
+def _outputs_read_before_visit(plan: RunPlan) -> list[bool]:
+    """Per unit: must its outputs be read back right after its step?
+
+    Always for continuous units (plants, records). A sampled unit (a controller
+    or observer, outputs held over a step) computes its outputs at ``t_k+1``
+    again at its next visit, whatever its visit does (it sets the inputs of
+    ``t_k+1`` first, or reads the outputs of the new state with the inputs
+    still set, exactly what the read after the step would give). So the read
+    after the step is only needed when something reads those outputs before
+    that visit: a unit stepped after it that gathers them (Gauss-Seidel,
+    continuous, not interpolating) or takes a slope from them (fresh), or a
+    visit before its first one that gathers them. Otherwise it is left out:
+    the buffer after the resolution, hence every recorded row, is the same.
+    """
+    first_visit: dict[int, int] = {}
+    for j, v in enumerate(plan.visits):
+        first_visit.setdefault(v.unit, j)
+    order = list(plan.step_order)
+    needed = []
+    for p in plan.units:
+        if p.continuous or p.index not in first_visit:
+            needed.append(True)
+            continue
+        mine = set(range(p.outputs.start, p.outputs.stop))
+
+        def reads(q: UnitPlan, which: np.ndarray | None = None) -> bool:
+            src = q.sources if which is None else q.sources[which]
+            return any(int(j) in mine for j in src)  # noqa: B023 - used at once
+
+        live = any(
+            reads(plan.units[v.unit]) for v in plan.visits[: first_visit[p.index]] if v.sets_inputs
+        )
+        if not plan.jacobi and p.index in order:
+            for i in order[order.index(p.index) + 1 :]:
+                q = plan.units[i]
+                if q.continuous and q.interpolation is None:
+                    live = live or reads(q)  # gathers the newest values before its step
+                elif q.interpolation is not None:
+                    live = live or reads(q, np.asarray(q.interpolation.fresh, dtype=bool))
+        needed.append(live)
+    return needed
 
 
 def run_python(
@@ -992,11 +1061,23 @@ def run_python(
     t = t0
     try:
         prepare_units(plan)
-        ops = [_UnitOps(p, plan, hist, manips, slots) for p in plan.units]
+        needed = _outputs_read_before_visit(plan)
+        ops = [_UnitOps(p, plan, hist, manips, slots, needed[p.index]) for p in plan.units]
         # 1. resolution: the visits, then the held inputs, then the refreshed ones; refreshed
         # inputs are set at once unless the unit gathers and sets them again before its
         # step anyway (Gauss-Seidel, continuous, no interpolation)
-        resolve = [ops[v.unit].visit_set if v.sets_inputs else ops[v.unit].visit for v in plan.visits]
+        # a unit's first visit that only reads outputs it read back after its step and that
+        # nothing changed since (no input set, no step) reads them only at t_0
+        resolve, visited = [], set()
+        for v in plan.visits:
+            o = ops[v.unit]
+            if v.sets_inputs:
+                resolve.append(o.visit_set)
+            elif v.unit not in visited and needed[v.unit]:
+                resolve.append(o.visit_after_read)
+            else:
+                resolve.append(o.visit)
+            visited.add(v.unit)
         resolve += [ops[i].gather for i in plan.held]
         for i in plan.refresh:
             q = plan.units[i]
@@ -1006,7 +1087,7 @@ def run_python(
         steps_gs = [o.step_gs for o in ordered]
         pre_j = [o.pre_jacobi for o in ordered]
         steps_j = [o.step for o in ordered]
-        reads_j = [o.read for o in ordered]
+        reads_j = [ops[i].read for i in plan.step_order if needed[i]]
         while True:
             t = t0 + k * h
             # 1. resolve signals at t_k

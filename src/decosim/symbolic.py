@@ -305,6 +305,9 @@ class SymbolicUnit(PythonUnit):
         self._ob, self._oeval = law.output_fn.buffer()
         for i, a in enumerate((self._tt, self.xc, self.u, self._p)):
             self._ob.set_arg(i, _view(a))
+        self._y_own = self.y
+        self._plain = type(self).update is SymbolicUnit.update
+        self._y_att: np.ndarray | None = None  # the master's output view while attached
         self._ob.set_res(0, _view(self.y))
         self._ub, self._ueval = law.update_fn.buffer()
         for i, a in enumerate((self._tt, self._hh, self.xc, self.u, self._p)):
@@ -316,6 +319,28 @@ class SymbolicUnit(PythonUnit):
         self.xc[:] = self.law.x0
         super().initialize(t0, t_stop)
 
+    def attach(self, inputs: np.ndarray, outputs: np.ndarray, derivatives: np.ndarray) -> bool:
+        """Evaluate the outputs straight into the master's buffer (see :meth:`Unit.attach`).
+
+        The output Function's result is bound to ``outputs`` (inputs are still
+        copied at :meth:`set_inputs`, so the evaluation sees exactly the values set).
+        """
+        fits = outputs.shape == self._y_own.shape and outputs.dtype == np.float64
+        if not (fits and outputs.flags.c_contiguous):
+            return False
+        self._ob.set_res(0, _view(outputs))
+        self._y_att = outputs
+        self.y = outputs
+        return True
+
+    def detach(self) -> None:
+        """Evaluate into the unit's own output array again (holding the last outputs)."""
+        if self._y_att is not None:
+            self._y_own[:] = self._y_att
+            self._ob.set_res(0, _view(self._y_own))
+            self._y_att = None
+            self.y = self._y_own
+
     def get_outputs(self) -> np.ndarray:
         """Outputs at the current time (one buffer evaluation per change)."""
         if self._dirty:
@@ -323,6 +348,18 @@ class SymbolicUnit(PythonUnit):
             self._oeval()
             self._dirty = False
         return self.y
+
+    def do_step(self, t: float, h: float) -> None:
+        """Advance the state over ``[t, t + h]`` with the inputs set (one buffer evaluation)."""
+        if not self._plain:  # a subclass with its own update
+            PythonUnit.do_step(self, t, h)
+            return
+        self._tt[0] = t
+        self._hh[0] = h
+        self._ueval()
+        self.xc[:] = self._xn
+        self.t = t + h
+        self._dirty = True
 
     def output(self, t: float, u: np.ndarray) -> np.ndarray:
         """Outputs for time ``t`` and inputs ``u`` at the current state (allocates)."""

@@ -222,6 +222,7 @@ class IsmcController(PythonUnit):
             self._g1 = tuple(float(v) for v in self._Gz[0])
             self._m1 = tuple(float(v) for v in self._M[0])
             self._mu0, self._mu_x, self._beta = float(params.mu0), float(params.mu_x), float(params.beta)
+        self._yv: np.ndarray | None = None  # the master's output view while attached
         super().__init__(name)
 
     def initialize(self, t0: float, t_stop: float) -> None:
@@ -231,22 +232,50 @@ class IsmcController(PythonUnit):
         self._gx0: np.ndarray | float | None = None
         super().initialize(t0, t_stop)
 
+    def attach(self, inputs: np.ndarray, outputs: np.ndarray, derivatives: np.ndarray) -> bool:
+        """Single input: write the outputs straight into the master's buffer (see :meth:`Unit.attach`)."""
+        if not self._scalar or outputs.shape != (4,) or type(self).output is not IsmcController.output:
+            return False
+        self._yv = outputs
+        return True
+
+    def detach(self) -> None:
+        """Own output array again (a copy of the last outputs)."""
+        if self._yv is not None:
+            self._yv = None
+            self.y = np.array(self.y)
+
+    def get_outputs(self) -> np.ndarray:
+        """Outputs at the current time (computed once per change of inputs or time)."""
+        if self._dirty:
+            yv = self._yv
+            if yv is None:
+                self.y = self.output(self.t, self.u)
+            else:
+                yv[0], yv[1], yv[2], yv[3] = self._scalar_outputs(self.u)
+                self.y = yv
+            self._dirty = False
+        return self.y
+
+    def _scalar_outputs(self, u: np.ndarray) -> tuple[float, float, float, float]:
+        # plain floats, left-to-right sums (the per-step cost is Python overhead);
+        # sum(map(mul, a, b)) adds the same products in the same order as a loop
+        x = u.tolist()
+        u_lin = sum(map(mul, self._k1, x))
+        gx = sum(map(mul, self._g1, x))
+        gx0 = self._gx0
+        sigma = 0.0 if gx0 is None else gx - gx0 - self._i1
+        mu = self._mu0
+        if self._mu_x:
+            xs = x[: self._n]
+            mu += self._mu_x * math.sqrt(sum(map(mul, xs, xs)))
+        u_ism = -mu * sigma / (abs(sigma) + self._beta)
+        return u_lin + u_ism, sigma, u_lin, u_ism
+
     def output(self, t: float, u: np.ndarray) -> np.ndarray:
         """``[u, sigma, u_lin, u_ism]`` for the state ``u`` (this unit's inputs)."""
         if self._scalar:
-            # plain floats, left-to-right sums (the per-step cost is Python overhead);
-            # sum(map(mul, a, b)) adds the same products in the same order as a loop
-            x = u.tolist()
-            u_lin = sum(map(mul, self._k1, x))
-            gx = sum(map(mul, self._g1, x))
-            gx0 = self._gx0
-            sigma = 0.0 if gx0 is None else gx - gx0 - self._i1
-            mu = self._mu0
-            if self._mu_x:
-                xs = x[: self._n]
-                mu += self._mu_x * math.sqrt(sum(map(mul, xs, xs)))
-            u_ism = -mu * sigma / (abs(sigma) + self._beta)
-            return np.array((u_lin + u_ism, sigma, u_lin, u_ism))
+            return np.array(self._scalar_outputs(u))
         p = self.params
         u_lin = p.k @ u
         gx = self._Gz @ u
