@@ -40,7 +40,7 @@ class Manipulator:
 
     def __call__(self, t: float, value: float) -> float:
         s = self.spec
-        if not self.active(t):
+        if not (s.start <= t + 1e-12 and t < s.stop - 1e-12):  # not active(t)
             return value
         if s.kind == "step":
             return (1.0 - s.K) * value

@@ -373,6 +373,7 @@ class FmuUnit(Unit):
         self._out_np = np.zeros(len(self.outputs))
         self._out_vr, self._out_val = self._out.real_vr, self._out.real_val
         self._att: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # lent by the master
+        self._in_att: np.ndarray | None = None  # the attached input view (None: not attached)
         self._y_ok = False  # outputs in the attached buffer are current (attached only)
         self.bind(self.inputs)
 
@@ -705,6 +706,7 @@ class FmuUnit(Unit):
         self._c_get = functools.partial(get_real, comp, out_vr, n_out, _address(outs))
         self._c_setder = functools.partial(set_der, comp, in_vr, n_in, order, _address(ders))
         # the views the calls read and write
+        self._in_att = None if att is None or not self._in_n else att[0]
         self._in_cur = self._in_np if att is None else att[0]
         self._out_cur = self._out.real_np if att is None else att[1]
         self._der_cur = self._der_np if att is None else att[2]
@@ -758,6 +760,12 @@ class FmuUnit(Unit):
 
     def set_inputs(self, values: np.ndarray) -> None:
         """One ``fmi2SetReal`` of the bound inputs (plus one Set call per other type bound)."""
+        if values is self._in_att:  # attached: the FMU reads the master's buffer
+            self._y_ok = False
+            status = self._c_set()
+            if status > _WARNING:
+                raise self._failed("fmi2SetReal", status)
+            return
         if not self._in_n:
             return
         self._y_ok = False

@@ -868,7 +868,7 @@ class _UnitOps:
         reads_after_step: bool,
     ) -> None:
         u = p.unit
-        size = plan.size
+        size, h = plan.size, plan.step
         buf = hist[0]
         flat = hist.reshape(-1)
         isl, osl = p.inputs, p.outputs
@@ -897,24 +897,32 @@ class _UnitOps:
             for slot, m in mans:
                 buf[slot] = m(t, buf[slot])
 
-        def read(k: int) -> None:  # outputs into the buffer; non-finite values end the run
+        def read(k: int, t: float = 0.0) -> None:  # outputs into the buffer; non-finite values end the run
             y = get_out()
             if y is not yv:
                 yv[:] = y
             if not isfinite(sum(mv)) and not np.isfinite(yv).all():  # the sum: a cheap first test
                 raise _first_bad(plan, osl, yv.copy(), k)
 
-        def visit(k: int, t: float) -> None:
-            read(k)
+        visit = read
 
         def visit_after_read(k: int, t: float) -> None:  # read back after its step, untouched since
             if not k:
                 read(k)
 
-        def visit_set(k: int, t: float) -> None:
-            gather(t)
-            set_in(iv)
-            read(k)
+        if n_src and fac is None and ofs is None and not mans:  # a plain gather: one take
+
+            def visit_set(k: int, t: float) -> None:
+                take(src, out=iv, mode="clip")
+                set_in(iv)
+                read(k)
+
+        else:
+
+            def visit_set(k: int, t: float) -> None:
+                gather(t)
+                set_in(iv)
+                read(k)
 
         def gather_only(k: int, t: float) -> None:
             gather(t)
@@ -927,17 +935,21 @@ class _UnitOps:
         if interp is not None:
             # flat indices into hist = [buf, b_k or b_prev, b_prev or b_k] by parity of k:
             # b_k is row 1 + k % 2, b_prev row 2 - k % 2
+            # (one take of [ahead; behind] into a scratch pair, then (ahead - behind) * scale)
             fresh, scale = interp.fresh, np.asarray(interp.scale, dtype=float)
-            ahead, behind = [], []
+            pairs = []
             for par in (0, 1):
                 rk, rp = (1 + par) * size + src, (2 - par) * size + src
-                ahead.append(np.where(fresh, src, rk).astype(np.intp))
-                behind.append(np.where(fresh, rk, rp).astype(np.intp))
-            ahead_t, behind_t = tuple(ahead), tuple(behind)
+                ahead, behind = np.where(fresh, src, rk), np.where(fresh, rk, rp)
+                pairs.append(np.concatenate([ahead, behind]).astype(np.intp))
+            pair_t = tuple(pairs)
+            n_in = len(src)
+            scratch = np.zeros(2 * n_in)
+            ahead_v, behind_v = scratch[:n_in], scratch[n_in:]
 
             def slopes(k: int) -> None:
-                par = k & 1
-                subtract(ftake(ahead_t[par], mode="clip"), ftake(behind_t[par], mode="clip"), out=der)
+                ftake(pair_t[k & 1], out=scratch, mode="clip")
+                subtract(ahead_v, behind_v, out=der)
                 multiply(der, scale, out=der)
                 set_der(der)
 
@@ -948,7 +960,7 @@ class _UnitOps:
             if interp is None and ft and not reads_after_step:
 
                 def step_gs(k: int, t: float) -> None:
-                    do_step(t, plan.step)
+                    do_step(t, h)
 
             else:
 
@@ -957,7 +969,7 @@ class _UnitOps:
                         set_in(iv)
                     if interp is not None:
                         slopes(k)
-                    do_step(t, plan.step)
+                    do_step(t, h)
                     if reads_after_step:
                         read(k + 1)
 
@@ -966,7 +978,7 @@ class _UnitOps:
             def step_gs(k: int, t: float) -> None:
                 gather(t)  # the newest values, held over the step
                 set_in(iv)
-                do_step(t, plan.step)
+                do_step(t, h)
                 read(k + 1)
 
         def pre_jacobi(k: int, t: float) -> None:
@@ -1056,7 +1068,8 @@ def run_python(
     rec_src = rec_idx[rec_ok]
     jacobi = plan.jacobi
     writer = BlockWriter(plan, recorder)
-    block = writer.block
+    block_rows_ = list(writer.block)  # a view per row of the block (no view built per step)
+    copyto = np.copyto
     k = 0
     t = t0
     try:
@@ -1095,12 +1108,13 @@ def run_python(
                 op(k, t)
             # 2. record
             if k % every == 0:
+                filled = writer.filled
                 if all_rec:
-                    buf.take(rec_idx, out=block[writer.filled], mode="clip")
+                    buf.take(rec_idx, out=block_rows_[filled], mode="clip")
                 else:
-                    block[writer.filled][rec_ok] = buf[rec_src]
-                writer.filled += 1
-                if writer.filled == R and k < n_steps:  # block boundary
+                    block_rows_[filled][rec_ok] = buf[rec_src]
+                writer.filled = filled = filled + 1
+                if filled == R and k < n_steps:  # block boundary
                     writer.flush()
                     if progress is not None:
                         progress(k, n_steps)
@@ -1109,9 +1123,9 @@ def run_python(
             if k == n_steps:
                 break
             if interpolating:  # the buffer at t_k (and, at the start, at "t_-1")
-                rows[k & 1][:] = buf
+                copyto(rows[k & 1], buf)
                 if k == 0:
-                    rows[1][:] = buf
+                    copyto(rows[1], buf)
             # 3. step
             if jacobi:
                 for op in pre_j:
