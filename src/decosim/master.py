@@ -42,6 +42,14 @@ the coupling second order in ``h`` (with ``"hold"``, zero-order hold, the
 coupling error is first order: delaying a stiff storey spring by ``h`` acts
 like a damper ``k h``).
 
+The Python executor does the least work that gives the same buffer after every
+resolution, hence the same rows: FMUs read their inputs from and write their
+outputs into the buffer itself (:meth:`~decosim.units.Unit.attach`); a sampled
+unit's outputs are not read back after its step when nothing reads them before
+its next visit, which computes them anyway; and a first visit that would only
+re-read outputs read back after the step, untouched since, is skipped (from
+``k = 1``). Every value read is still checked for finiteness.
+
 Recording. Rows go to a :class:`~decosim.recording.Recorder` in consecutive
 blocks of :attr:`RecordPlan.block_rows` rows (about 0.5 % of the run, at most
 4096, at least 1); the executor holds one block, so memory does not grow with
