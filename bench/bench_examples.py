@@ -65,11 +65,24 @@ def representative_case(system: SystemSpec) -> CaseSpec:
 
 
 def load_example(name: str, stop: float) -> SystemSpec:
-    """The example's system with ``stop`` (rounded to whole steps) instead of its own."""
+    """The example's system with ``stop`` (rounded to whole steps) instead of its own.
+
+    Faults that would start at or after the shortened stop are left out (a system
+    file may not name them); those that act within it stay.
+    """
     table = EXAMPLES[name][1]()
     sim = table.setdefault("simulation", {})
     step = float(sim.get("step", 1e-3))
-    sim["stop"] = round(stop / step) * step
+    sim["stop"] = end = round(stop / step) * step
+
+    def within(faults: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return [f for f in faults if float(f.get("start", 0.0)) < end]
+
+    if "faults" in table:
+        table["faults"] = within(table["faults"])
+    for case in table.get("cases", []):
+        if "faults" in case:
+            case["faults"] = within(case["faults"])
     return parse_system(table)
 
 
