@@ -409,13 +409,14 @@ def test_pendula_example_printed_mu_cannot_hold_60_percent_but_mu_5_does() -> No
 def test_a_diverging_case_is_reported_and_the_other_cases_still_run(tmp_path) -> None:
     """continue_after_divergence (set by both families): a case whose turbine blows up
     (T'_qo = -1e-3 gives a66 = 1000) fails at 0.71 s with the reason; the others complete
-    and the metrics and printed table say which case failed."""
+    and the metrics, the printed table and the figures are written."""
     from decosim.experiment import run_system
     from decosim.family import family_of
 
     table = generator_system_small()
     table["cases"].insert(0, {"name": "blow-up", "parameters": {"turb_o": {"Tqop": -1e-3}}})
-    res = run_system(table, tmp_path / "run", figures=False, progress=False, log=lambda s: None)
+    res = run_system(table, tmp_path / "run", progress=False, log=lambda s: None)
+    assert [p.name for p in res.figures] == ["fig5-5_no_fault.png"]  # thesis figure number in the name
     assert res.run.status == "completed"
     st = {c: i.status for c, i in res.run.cases.items()}
     assert st == {"blow-up": "failed", "no fault": "completed"}

@@ -231,6 +231,10 @@ def draw_loop_figures(
                         break
                 prim = lp["subsystems"][s]["primary"]
                 ax.set_ylabel(f"sub {s}: {labels.get(prim, prim)}")
+                peaks = [float(np.nanmax(np.abs(ln.get_ydata()))) for ln in ax.get_lines()]
+                if len(peaks) > 1 and min(peaks) > 0 and max(peaks) > 20 * min(peaks):
+                    # one loop grows while another settles: both stay visible
+                    ax.set_yscale("symlog", linthresh=max(min(peaks), 1e-12))
                 ax.grid(alpha=0.3)
                 ax.legend(loc="best", fontsize=8)
             if ad_loops:
