@@ -502,3 +502,25 @@ def test_example_runs_on_the_native_engine_and_agrees_with_python(name: str, cas
             a, b = py[col], nat[col]
             scale = max(float(np.nanmax(np.abs(a))), 1.0)
             assert np.allclose(a, b, rtol=0, atol=1e-12 * scale, equal_nan=True), (case, col)
+
+
+def test_dof_oismc_designs_its_controller_from_the_fmu_linearisation() -> None:
+    """``design = "6-2"`` / ``"6-4"`` (one shot: both pendula in one call) on the FMU's own
+    linearisation at a_l = 0, with the sliding output of R6.2 passed to the LMI
+    (``T = I - B (C_s B)^-1 C_s``): each local loop A + B Dc C … is Hurwitz."""
+    from decosim.assembly import assemble
+    from decosim.families.pendula import pendula_system
+
+    for alg in ("6-2", "6-4"):
+        t = pendula_system(stop=0.1, mus=(5.0,), cases=["no fault"], controllers="designed")
+        for c in t["components"]:
+            if c["type"] == "dof_oismc":
+                c["design"] = alg
+        asm = assemble(parse_system(t))
+        for n in (1, 2):
+            d = asm.designs[f"ctrl{n}_a"]
+            assert d["design"]["algorithm"] == alg
+            assert np.allclose(d["sliding_C"], [[1.0, 1.0]])  # C + c C A with c = 1
+            assert max(re for re, _ in d["eig_local"]) < -0.1, (alg, n, d["eig_local"])
+        for u in asm.units:
+            u.terminate()
