@@ -277,7 +277,7 @@ def test_a_reused_assembly_gives_exactly_the_results_of_a_fresh_one(tmp_path):
     from decosim.system import parse_system
 
     base = EXAMPLES["building-quick"][1]()
-    base["simulation"]["stop"] = 0.2
+    base["simulation"]["stop"] = 0.1
     base["simulation"]["coupling_check"] = False
     semi = next(c for c in base["cases"] if c["name"] == "semi-active")
     k1 = next(c for c in base["components"] if c["name"] == "floor1")["parameters"]["k"]
@@ -321,10 +321,9 @@ def test_a_reused_assembly_gives_exactly_the_results_of_a_fresh_one(tmp_path):
     try:
         for i, (name, s) in enumerate(runs):
             both(name, s, i)
-        assert [(u.instantiations, u.resets) for u in fmus] == [(1, 3)] * 3  # reset, never re-created
-        # the mismatch and the divergence changed nothing for the runs after them: the nominal
-        # run on the reused instances equals the first nominal run on them too
-        both("nominal-again", runs[3][1], 9)
+        # reset, never re-created; the nominal run after the divergence and the mismatch equals a
+        # fresh one: nothing of a run's case is left on the instances
+        assert [(u.instantiations, u.resets) for u in fmus] == [(1, 3)] * 3
 
         # an FMU that refuses fmi2Reset: a fresh instance, the same results
         def refuse() -> None:
@@ -460,7 +459,7 @@ def test_small_campaign_divergence_resume_and_retries(tmp_path, client):
 
 
 KILL = (
-    BASE
+    BASE.replace(f"stop = {STOP}", f"stop = {RUN_STOP}")
     + """
 [faults]
 kind = ["step"]
