@@ -74,6 +74,18 @@ EXAMPLES: dict[str, tuple[str, Callable[[], dict[str, Any]]]] = {
         "mismatch, plug and play (Figs. 2-13 ... 2-25)",
         lambda: _two_level(),
     ),
+    "benchmark-observer": (
+        "three-subsystem benchmark of thesis section 4.4.1, 20 s: observer-based OISMC (Eqs. 4-4, "
+        "4-10, 4-23) with one-shot (Alg. 4-2) and per-subsystem (Alg. 4-4) gains designed on the "
+        "FMUs' linearisation; no control, no fault, 50 % fault in subsystem 1, 50 % and 70 % in all",
+        lambda: _benchmark("4"),
+    ),
+    "benchmark-fault-estimation": (
+        "the section 7.4 benchmark, 12 s: LMI + ISMC control and PMI fault observers (Eq. 7-5, "
+        "r = 2) on subsystem 1 at eta = 10 and 4.5; no fault, 50 % and 80 % faults in subsystem 1 "
+        "from 4 s; RMS estimate errors against the true fault and against the B-channel sum",
+        lambda: _benchmark("7"),
+    ),
 }
 
 
@@ -108,6 +120,12 @@ def _two_level() -> dict[str, Any]:
     from decosim.families.two_level import ch2_building
 
     return ch2_building()
+
+
+def _benchmark(which: str) -> dict[str, Any]:
+    from decosim.families.benchmark.generator import fault_estimation_system, observer_system
+
+    return observer_system(stop=20.0) if which == "4" else fault_estimation_system()
 
 
 def _quick() -> dict[str, Any]:

@@ -34,6 +34,7 @@ _MODULES = (
     "decosim.kinds.coordinator",
     "decosim.kinds.hinf",
     "decosim.kinds.sum",
+    "decosim.kinds.oismc",
 )
 
 #: ``type`` tag -> :class:`Kind`.
