@@ -459,3 +459,30 @@ def test_oismc_gains_from_a_run_gains_file(tmp_path) -> None:
     asm = assemble(parse_system(table))
     d = asm.designs["ctrl1_ps"]
     assert d["design"]["algorithm"] == "file" and d["k"] == k and d["L"] == L
+
+
+def test_a_diverging_case_is_reported_and_the_others_still_run(tmp_path) -> None:
+    """``meta.continue_after_divergence``: the diverged case keeps its rows and says so; the next runs.
+
+    The FMU's own solver reports the overflow as a failed doStep (a SimulationError
+    naming the time) one step before a non-finite output could reach the master.
+    """
+    from decosim.experiment import run_system
+
+    table = observer_system(stop=8.0, step=0.01, designs=["ps"], faults=["no fault"], name="diverge")
+    # the uncontrolled case with subsystem 1 made violently unstable (e^(100 t) overflows near 7.1 s)
+    table["cases"][0]["parameters"] = {"sub1_ps": {"A11": 100.0, "A22": 100.0}}
+    table["simulation"]["coupling_check"] = False
+    lines: list[str] = []
+    res = run_system(table, tmp_path / "run", figures=False, progress=False, log=lines.append)
+    assert res.run.status == "completed"
+    err = res.run.cases["no control"].error
+    assert res.run.cases["no control"].status == "failed" and "t = 7.0" in err, err  # the FMU gave up
+    assert res.run.cases["per-subsystem, no fault"].status == "completed"
+    assert any("no control" in ln and "continuing with the other cases" in ln for ln in lines)
+    m = res.metrics.set_index(["case", "subsystem"])
+    assert 6.0 < m.loc[("no control", 1), "diverged_at_s"] < 8.0
+    assert not m.loc[("no control", 1), "bounded_x1"]
+    ok = m.loc["per-subsystem, no fault"]
+    assert ok["diverged_at_s"].isna().all() and np.isfinite(ok["peak_abs_x1"]).all()
+    assert "DIVERGED at" in metrics_table(res.metrics)

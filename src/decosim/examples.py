@@ -81,9 +81,9 @@ EXAMPLES: dict[str, tuple[str, Callable[[], dict[str, Any]]]] = {
         lambda: _benchmark("4"),
     ),
     "benchmark-fault-estimation": (
-        "the section 7.4 benchmark, 12 s: LMI + ISMC control and PMI fault observers (Eq. 7-5, "
+        "the section 7.4 benchmark, 20 s: LMI + ISMC control and PMI fault observers (Eq. 7-5, "
         "r = 2) on subsystem 1 at eta = 10 and 4.5; no fault, 50 % and 80 % faults in subsystem 1 "
-        "from 4 s; RMS estimate errors against the true fault and against the B-channel sum",
+        "from 5 s; RMS estimate errors against the true fault and against the B-channel sum",
         lambda: _benchmark("7"),
     ),
 }
@@ -125,7 +125,7 @@ def _two_level() -> dict[str, Any]:
 def _benchmark(which: str) -> dict[str, Any]:
     from decosim.families.benchmark.generator import fault_estimation_system, observer_system
 
-    return observer_system(stop=20.0) if which == "4" else fault_estimation_system()
+    return observer_system(stop=20.0) if which == "4" else fault_estimation_system(stop=20.0, fault_start=5.0)
 
 
 def _quick() -> dict[str, Any]:

@@ -29,6 +29,10 @@ are decosim step faults on the plant input ``u`` (the plant receives
     run, so one run per fault serves both). Cases: no fault, 50 % and 80 %
     faults in subsystem 1's actuator from ``fault_start``.
 
+Both systems set ``meta.continue_after_divergence``: a case that diverges (a
+non-finite value, or an FMU whose solver overflows) is reported as diverged,
+with its rows up to then, and the other cases still run.
+
 Readings (thesis-readings.md and the plant's own notes): R4.1-R4.4 (designs),
 R7.1, R7.2 (PMI gain), the section 7.4 disturbance taken from section 4.4
 (``Benchmark.mo``). The section 7.4 controller's switching gain and boundary
@@ -221,6 +225,7 @@ def observer_system(
         "cases": cases,
         "meta": {
             "family": "benchmark",
+            "continue_after_divergence": True,
             "section": "4.4",
             "transient": 1.0,
             "groups": groups,
@@ -323,6 +328,7 @@ def fault_estimation_system(
         "cases": cases,
         "meta": {
             "family": "benchmark",
+            "continue_after_divergence": True,
             "section": "7.4",
             "groups": {
                 "ismc": {

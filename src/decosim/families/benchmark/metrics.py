@@ -11,7 +11,9 @@ controller's command ``ctrl<i>.u`` (before any fault) and estimates ``xhat1, xha
     "unbounded" means "still growing at the end": a bounded oscillation (the
     :math:`W_i(x_i, t)` forcing has periods :math:`2\pi` and :math:`\pi`) keeps
     a ratio near or below 1, an unstable mode multiplies it by
-    :math:`e^{\sigma T/3}`. A case that diverged (a non-finite value,
+    :math:`e^{\sigma T/3}`. A third of the run must cover the forcing's period
+    :math:`2\pi` for the ratio of a bounded oscillation to stay near 1 (the
+    examples run 20 s; in shorter runs treat ``bounded`` with care). A case that diverged (a non-finite value,
     :class:`~decosim.errors.DivergenceError`) has ``diverged_at_s`` set and
     every state unbounded.
 ``settling_time_xj_s``
