@@ -486,3 +486,27 @@ def test_a_diverging_case_is_reported_and_the_others_still_run(tmp_path) -> None
     ok = m.loc["per-subsystem, no fault"]
     assert ok["diverged_at_s"].isna().all() and np.isfinite(ok["peak_abs_x1"]).all()
     assert "DIVERGED at" in metrics_table(res.metrics)
+
+
+# --------------------------------------------------------------------------- both engines
+@pytest.mark.parametrize("which", ["observer_run", "fault_run"])
+def test_examples_run_natively_and_agree_with_python(which, request) -> None:
+    """Contract 2: each example's system on the native engine equals the Python engine to 1e-12."""
+    from decosim.master import Master
+
+    system, asm, out = request.getfixturevalue(which)
+    with Master(asm.units, system.connections, system.step, system.scheme, system.record, system.inputs,
+                engine="native") as m:  # fmt: skip
+        for case in system.cases:
+            nat = m.run(system.stop, case, system.faults)
+            assert m.last_engine == "native", case.name
+            py = out[case.name]
+            assert nat.names == py.names
+            for c in py.names:
+                a, b = np.asarray(py[c], float), np.asarray(nat[c], float)
+                nan = np.isnan(a)  # the inputs of the units a case disables
+                assert np.array_equal(nan, np.isnan(b)), (case.name, c)
+                if nan.all():
+                    continue
+                a, b = a[~nan], b[~nan]
+                assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, float(np.max(np.abs(a)))), (case.name, c)
