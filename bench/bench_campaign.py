@@ -27,7 +27,10 @@ What it measures (3-floor building of thesis section 3.4, El Centro, short runs)
    the client's index rewrites); the client's own CPU time per run; and the
    Amdahl bound the serial part allows: with ``w`` the task time and ``c`` the
    wall time per run outside the tasks (1 worker), 2 workers can at best reach
-   ``(w + c) / (w / 2 + c)``;
+   ``(w + c) / (w / 2 + c)``; and a bound from CPU time alone (which other
+   processes on a shared machine distort far less than wall time): two
+   workers cannot do more than two cores' worth of (task CPU + client CPU)
+   per run, against one worker doing one task CPU per run;
 5. a 200-run campaign (a seeded sample of faults x records x stiffness mismatch)
    on 2 workers completes.
 
@@ -223,6 +226,7 @@ def main() -> None:
         r1, r2 = n / one["wall"], n / two["wall"]
         w, c = one["task"], one["wall"] / n - one["task"]
         ms = 1e3
+        cpu_bound = 2 * one["task_cpu"] / (two["task_cpu"] + two["client_cpu"] / n)
         lines = [
             f"campaign, 1 worker (best)   : {one['wall']:8.2f} s  {r1:6.2f} runs/s  (load {one['load']:.1f})",
             f"campaign, 2 workers (best)  : {two['wall']:8.2f} s  {r2:6.2f} runs/s  (load {two['load']:.1f})",
@@ -238,6 +242,8 @@ def main() -> None:
             f"  vs bare run time    : {t_bare * ms:8.1f} ms (reused assembly), {t_fresh * ms:.1f} ms (fresh)",
             f"Amdahl bound for 2 workers: {(w + c) / (w / 2 + c):8.2f}x  (serial {c / (w + c):.1%} of a run)",
             f"  with the machine ceiling: {(w + c) / (w / ceiling + c):8.2f}x  (tasks {ceiling:.2f}x on 2)",
+            f"CPU budget bound for 2 workers: {cpu_bound:6.2f}x  (2 x task CPU with 1 worker / (task CPU"
+            " with 2 + client CPU per run); little distorted by other load)",
         ]
         print("\n".join(lines))
         if not args.skip_200:
