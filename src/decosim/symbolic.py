@@ -308,6 +308,7 @@ class SymbolicUnit(PythonUnit):
         self._y_own = self.y
         self._plain = type(self).update is SymbolicUnit.update
         self._y_att: np.ndarray | None = None  # the master's output view while attached
+        self._u_att: np.ndarray | None = None  # the master's input view while attached
         self._ob.set_res(0, _view(self.y))
         self._ub, self._ueval = law.update_fn.buffer()
         for i, a in enumerate((self._tt, self._hh, self.xc, self.u, self._p)):
@@ -331,15 +332,34 @@ class SymbolicUnit(PythonUnit):
         self._ob.set_res(0, _view(outputs))
         self._y_att = outputs
         self.y = outputs
+        if self._contiguous and inputs.shape == self.u.shape and inputs.flags.c_contiguous:
+            # both Functions read the inputs where the master gathers them (it calls
+            # set_inputs after every gather and before any evaluation); self.u, which
+            # the native engine uses, is left alone and gets the last inputs back
+            self._ob.set_arg(2, _view(inputs))
+            self._ub.set_arg(3, _view(inputs))
+            self._u_att = inputs
         return True
 
     def detach(self) -> None:
-        """Evaluate into the unit's own output array again (holding the last outputs)."""
+        """Evaluate on the unit's own arrays again (holding the last inputs and outputs)."""
         if self._y_att is not None:
             self._y_own[:] = self._y_att
             self._ob.set_res(0, _view(self._y_own))
             self._y_att = None
             self.y = self._y_own
+        if self._u_att is not None:
+            self.u[:] = self._u_att
+            self._ob.set_arg(2, _view(self.u))
+            self._ub.set_arg(3, _view(self.u))
+            self._u_att = None
+
+    def set_inputs(self, values: np.ndarray) -> None:
+        """Store the bound inputs (outputs are recomputed when next read)."""
+        if values is self._u_att:  # attached: gathered in place, where the Functions read them
+            self._dirty = True
+            return
+        PythonUnit.set_inputs(self, values)
 
     def get_outputs(self) -> np.ndarray:
         """Outputs at the current time (one buffer evaluation per change)."""

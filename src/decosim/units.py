@@ -145,6 +145,9 @@ class PythonUnit(Unit):
 
     def set_inputs(self, values: np.ndarray) -> None:
         """Store the bound inputs (outputs are recomputed when next read)."""
+        if values is self.u:  # attached: the master gathered them in place
+            self._dirty = True
+            return
         if self._contiguous:
             self.u[:] = values
         else:

@@ -223,6 +223,7 @@ class IsmcController(PythonUnit):
             self._m1 = tuple(float(v) for v in self._M[0])
             self._mu0, self._mu_x, self._beta = float(params.mu0), float(params.mu_x), float(params.beta)
         self._yv: np.ndarray | None = None  # the master's output view while attached
+        self._u_own: np.ndarray | None = None  # the own input array while the master's is lent
         super().__init__(name)
 
     def initialize(self, t0: float, t_stop: float) -> None:
@@ -233,17 +234,27 @@ class IsmcController(PythonUnit):
         super().initialize(t0, t_stop)
 
     def attach(self, inputs: np.ndarray, outputs: np.ndarray, derivatives: np.ndarray) -> bool:
-        """Single input: write the outputs straight into the master's buffer (see :meth:`Unit.attach`)."""
+        """Single input: work in the master's buffer (see :meth:`Unit.attach`).
+
+        The outputs are written into ``outputs``; with every input bound in
+        order, ``self.u`` is ``inputs`` itself for the run (the master gathers
+        into it and then calls :meth:`set_inputs`, before any evaluation).
+        """
         if not self._scalar or outputs.shape != (4,) or type(self).output is not IsmcController.output:
             return False
         self._yv = outputs
+        if self._contiguous and inputs.shape == self.u.shape:
+            self._u_own, self.u = self.u, inputs
         return True
 
     def detach(self) -> None:
-        """Own output array again (a copy of the last outputs)."""
+        """Own arrays again (holding the last inputs and outputs)."""
         if self._yv is not None:
             self._yv = None
             self.y = np.array(self.y)
+        if self._u_own is not None:
+            self._u_own[:] = self.u
+            self.u, self._u_own = self._u_own, None
 
     def get_outputs(self) -> np.ndarray:
         """Outputs at the current time (computed once per change of inputs or time)."""
