@@ -567,15 +567,17 @@ def _run(
     try:
         with stop.mode(raising=True):
             metrics, figs = _family_outputs(system, folder, figures, progress, log)
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if not (isinstance(exc, KeyboardInterrupt) or stop.requested()):
+            folder.cleanup_tmp()
+            with contextlib.suppress(Exception):
+                folder.finish("failed", f"{folder.info.get('phase')}: {exc}", _since(t_start))
+            raise
+        # interrupted: a C extension may turn the KeyboardInterrupt raised inside it into
+        # another error (matplotlib's Agg renderer: "ValueError: Invalid bounding box")
         folder.cleanup_tmp()
         folder.finish("interrupted", f"interrupted while writing {folder.info.get('phase')}", _since(t_start))
         raise _interrupted(stop, f"while writing {folder.info.get('phase')}") from None
-    except BaseException as exc:
-        folder.cleanup_tmp()
-        with contextlib.suppress(Exception):
-            folder.finish("failed", f"{folder.info.get('phase')}: {exc}", _since(t_start))
-        raise
     folder.save(phase="done", **({"message": "; ".join(ended)} if ended else {}))
     folder.finish("ended" if ended else "completed", None, _since(t_start))
     return ExperimentResult(folder.out, open_run(folder.out), metrics, figs)
