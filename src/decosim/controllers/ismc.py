@@ -28,7 +28,8 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
-from operator import mul
+from functools import reduce
+from operator import add, mul
 from typing import Any
 
 import numpy as np
@@ -38,6 +39,15 @@ from decosim.errors import ConfigError
 from decosim.units import PythonUnit
 
 __all__ = ["IsmcController", "IsmcParameters", "mu_from_bounds"]
+
+
+def _dot(a: list[float], b: list[float]) -> float:
+    """``a0*b0 + a1*b1 + ...`` summed left to right, exactly as the generated C does.
+
+    Not ``sum()``: from Python 3.12 ``sum`` of floats is compensated (Neumaier),
+    which would break the bit-for-bit agreement of the two engines.
+    """
+    return reduce(add, map(mul, a, b))
 
 
 @dataclass(frozen=True)
@@ -269,17 +279,16 @@ class IsmcController(PythonUnit):
         return self.y
 
     def _scalar_outputs(self, u: np.ndarray) -> tuple[float, float, float, float]:
-        # plain floats, left-to-right sums (the per-step cost is Python overhead);
-        # sum(map(mul, a, b)) adds the same products in the same order as a loop
+        # plain floats, left-to-right sums (the per-step cost is Python overhead)
         x = u.tolist()
-        u_lin = sum(map(mul, self._k1, x))
-        gx = sum(map(mul, self._g1, x))
+        u_lin = _dot(self._k1, x)
+        gx = _dot(self._g1, x)
         gx0 = self._gx0
         sigma = 0.0 if gx0 is None else gx - gx0 - self._i1
         mu = self._mu0
         if self._mu_x:
             xs = x[: self._n]
-            mu += self._mu_x * math.sqrt(sum(map(mul, xs, xs)))
+            mu += self._mu_x * math.sqrt(_dot(xs, xs))
         u_ism = -mu * sigma / (abs(sigma) + self._beta)
         return u_lin + u_ism, sigma, u_lin, u_ism
 
@@ -336,8 +345,8 @@ class IsmcController(PythonUnit):
         if self._scalar:
             x = u.tolist()
             if self._gx0 is None:
-                self._gx0 = sum(map(mul, self._g1, x))
-            self._i1 += h * sum(map(mul, self._m1, x))
+                self._gx0 = _dot(self._g1, x)
+            self._i1 += h * _dot(self._m1, x)
             return
         if self._gx0 is None:
             self._gx0 = self._Gz @ u
