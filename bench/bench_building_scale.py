@@ -13,8 +13,9 @@ For every N (each in a fresh process, so peak memory is that N's own):
 - ``run_s``: the ``semi-active`` case, the full record (53.7 s = 53 700 steps),
   native engine where available;
 - ``peak_rss_MB``: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` of the process;
-- ``disk_MB``: the recorded signals written as parquet (float32, zstd): storey
-  drift, damper force and command of every floor plus the ground.
+- ``disk_MB``: the recorded signals as ``decosim run`` writes them
+  (:class:`decosim.rundir.ParquetRecorder`, float32, zstd, row groups of about
+  16 MB): storey drift, damper force and command of every floor plus the ground.
 
 Targets (issue 10, 2 cores): N = 1000 run < 2 min and < 2 GB, its 3-4 design < 20 s.
 
@@ -27,7 +28,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import os
 import resource
@@ -50,6 +50,7 @@ def one(n: int, stop: float, out: Path) -> dict[str, float]:
     from decosim.design.state_feedback import alg_3_2
     from decosim.families.building import building_system
     from decosim.master import Master
+    from decosim.rundir import ParquetRecorder
     from decosim.system import parse_system
 
     row: dict[str, float] = {"floors": n}
@@ -78,52 +79,13 @@ def one(n: int, stop: float, out: Path) -> dict[str, float]:
     case = system.cases[0]
     path = out / f"building-{n}.parquet"
     t = time.perf_counter()
-    if "recorder" in inspect.signature(master.run).parameters:
-        rec = _ParquetRecorder(path)
-        master.run(system.stop, case, recorder=rec)
-    else:  # a master without the Recorder protocol keeps the rows in memory
-        res = master.run(system.stop, case)
-        _write(path, res.names, res.values)
+    rec = ParquetRecorder(path, precision="float32")  # what `decosim run` writes by default
+    master.run(system.stop, case, recorder=rec)
     row["run_s"] = time.perf_counter() - t
     master.terminate()
     row["disk_MB"] = path.stat().st_size / 1e6
     row["peak_rss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return row
-
-
-def _write(path: Path, names, values) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    cols = {nm: pa.array(values[:, j].astype(np.float32)) for j, nm in enumerate(names)}
-    pq.write_table(pa.table(cols), path, compression="zstd")
-
-
-class _ParquetRecorder:
-    """Streams the master's row blocks to one parquet file (float32, one row group per block)."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.writer = None
-
-    def begin(self, case, names, t0, dt, n_rows) -> None:
-        import pyarrow as pa
-
-        self.names = list(names)
-        self.schema = pa.schema([(nm, pa.float32()) for nm in self.names])
-
-    def write(self, rows) -> None:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        if self.writer is None:
-            self.writer = pq.ParquetWriter(self.path, self.schema, compression="zstd")
-        arrays = [pa.array(rows[:, j].astype(np.float32)) for j in range(rows.shape[1])]
-        self.writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
-
-    def end(self, completed, message="") -> None:
-        if self.writer is not None:
-            self.writer.close()
 
 
 def main(argv: list[str] | None = None) -> int:

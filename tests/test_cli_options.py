@@ -171,5 +171,10 @@ def test_run_options_for_recording_and_the_coupling_check(
     with pytest.raises(_Captured):
         main(argv)
     system = seen["system"]
-    assert (system.record_every, system.record_precision, system.coupling_check) == (1, "float64", True)
+    assert (system.record_every, system.record_precision, system.coupling_check) == (1, "float32", True)
     assert seen["overwrite"] is False
+    with pytest.raises(_Captured):
+        main([*argv, "--float64"])
+    assert seen["system"].record_precision == "float64"
+    with pytest.raises(SystemExit):  # one or the other
+        main([*argv, "--float32", "--float64"])

@@ -188,6 +188,18 @@ def test_alg_3_4_one_shot_building():
     assert np.all(K[mask == 0] == 0)
     objs = {tuple(sorted(r.objective.items())) for r in res}
     assert len(objs) == 1  # shared objective terms
+    # the aggregate closed loop A_d + B_d K, assembled here densely
+    Ad = np.zeros((6, 6))
+    Bd = np.zeros((6, 3))
+    for i, s in enumerate(FLOORS):
+        Ad[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = s.A
+        Bd[2 * i : 2 * i + 2, i] = s.B[:, 0]
+    np.testing.assert_allclose(
+        np.sort_complex(res[0].info["closed_loop_eigs_full"]),
+        np.sort_complex(np.linalg.eigvals(Ad + Bd @ K)),
+        rtol=1e-12,
+        atol=1e-12 * np.abs(np.linalg.eigvals(Ad + Bd @ K)).max(),
+    )
     for i, r in enumerate(res):
         assert np.allclose(K[i, 2 * i : 2 * i + 2], r.gains["k"][0])
         assert hurwitz(FLOORS[i].A + FLOORS[i].B @ r.gains["k"])

@@ -231,6 +231,8 @@ def test_run_system_keeps_partial_results_of_a_failing_fmu(tmp_path, floor_fmu) 
     # the coupling check would refuse this step (RK4 unstable at 1 ms): switch it off so
     # the run reaches the failing FMU
     table["simulation"]["coupling_check"] = False
+    # the state passes 3.4e38 before it is non-finite: float32 storage would make it inf
+    table["record"]["precision"] = "float64"
     system = parse_system(table)
     out = tmp_path / "run"
     with pytest.raises(SimulationError) as info:

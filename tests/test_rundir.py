@@ -345,18 +345,50 @@ def test_disk_full_while_a_case_is_written_fails_the_run_and_keeps_earlier_cases
     assert _files(out) == ["cases", "cases/00-no-damper.parquet", "gains.json", "run.json"]
 
 
-def test_float32_option_halves_the_files_and_keeps_the_metrics(done: Path, tmp_path, floor_fmu) -> None:
-    system = _with(parse_system(_small()), record_precision="float32")
-    out = tmp_path / "f32"
-    run_system(system, out, figures=False, progress=False)
-    run32, run64 = open_run(out), open_run(done)
-    assert run32.info["record_precision"] == "float32"
-    assert str(pq.read_schema(run32.cases["passive"].file).field("floor1.x").type) == "float"
+#: float32 unit roundoff: the largest relative change storage makes to one sample
+U32 = 2.0**-24
+#: metrics that are a peak or an RMS of one stored signal: they move by at most U32 relative
+_DIRECT = ("peak_displacement_m", "peak_velocity_m_s", "peak_drift_m", "rms_drift_m",
+           "peak_storey_shear_N", "peak_damper_force_N", "command_min_V", "command_max_V")  # fmt: skip
+#: the bound README states for every other metric (differences and products of stored signals)
+DERIVED_REL = 1e-6
+
+
+def test_float32_is_the_default_and_keeps_the_metrics(tmp_path, floor_fmu) -> None:
+    """The default run stores float32; its metrics equal the float64 run's within the stated bounds."""
+    table = building_system(3, geometry="thesis", profile="thesis", stop=1.0)
+    keep = ("no damper", "semi-active", "70% fault floor 1")
+    table["cases"] = [c for c in table["cases"] if c["name"] in keep]
+    out32, out64 = tmp_path / "f32", tmp_path / "f64"
+    run_system(parse_system(table), out32, figures=False, progress=False)
+    table["record"]["precision"] = "float64"
+    run_system(parse_system(table), out64, figures=False, progress=False)
+    run32, run64 = open_run(out32), open_run(out64)
+    assert (run32.info["record_precision"], run64.info["record_precision"]) == ("float32", "float64")
+    assert run32.info["record_rounding_rel"] == U32
+    schema = pq.read_schema(run32.cases["semi-active"].file)
+    assert (str(schema.field("floor1.x").type), str(schema.field("time").type)) == ("float", "double")
+    f32, f64 = run32.frame(), run64.frame()
+    np.testing.assert_array_equal(f32["time"].to_numpy(), f64["time"].to_numpy())  # time exact
     size = {r: sum(c.file.stat().st_size for c in r.cases.values()) for r in (run32, run64)}
-    assert size[run32] < 0.7 * size[run64]
+    assert size[run32] < 0.6 * size[run64]
     m32, m64 = run32.metrics, run64.metrics
-    rel = np.abs(m32["peak_drift_m"] - m64["peak_drift_m"]) / m64["peak_drift_m"]
-    assert rel.max() < 1e-6  # float32 rounding of the stored samples only
+    assert list(m32.columns) == list(m64.columns) and len(m32) == len(m64)
+    checked = 0
+    for col in m64.columns:
+        if m64[col].dtype.kind != "f":
+            assert m32[col].equals(m64[col]), col
+            continue
+        a, b = m32[col].to_numpy(), m64[col].to_numpy()
+        assert np.array_equal(np.isnan(a), np.isnan(b)), col
+        ok = ~np.isnan(b)
+        if col.endswith("_frac"):  # a fraction of steps: a sample on the |sigma| = beta edge may flip
+            assert np.all(np.abs(a[ok] - b[ok]) <= 2 / 1001), col
+            continue
+        bound = U32 * (1 + 1e-9) if col in _DIRECT else DERIVED_REL
+        assert np.all(np.abs(a[ok] - b[ok]) <= bound * np.abs(b[ok])), (col, a[ok], b[ok])
+        checked += 1
+    assert checked > 20
 
 
 def test_a_long_run_streams_blocks_and_its_memory_does_not_grow(tmp_path, monkeypatch, floor_fmu) -> None:

@@ -299,6 +299,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         system = _set_fields(system, "--every", record_every=args.every)
     if args.float32:
         system = _set_fields(system, "--float32", record_precision="float32")
+    if args.float64:
+        system = _set_fields(system, "--float64", record_precision="float64")
     if args.out is not None and not args.out.strip():
         raise ConfigError("--out: expected a folder name, got an empty string")
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -561,8 +563,17 @@ def build_parser(for_command: str | None = None) -> argparse.ArgumentParser:
         type=_int_in(1, None, "steps"),
         help="record every N-th communication step (default: the system file's record.every, 1)",
     )
-    r.add_argument(
-        "--float32", action="store_true", help="store recorded signals as float32 (half the disk space)"
+    prec = r.add_mutually_exclusive_group()
+    prec.add_argument(
+        "--float32",
+        action="store_true",
+        help="store recorded signals as float32 (the default unless the system file's "
+        "[record] precision says float64): relative rounding <= 6e-8 per sample, time exact",
+    )
+    prec.add_argument(
+        "--float64",
+        action="store_true",
+        help="store recorded signals as float64 (about 2.5x the disk space of float32)",
     )
     r.add_argument(
         "--fmu-log",

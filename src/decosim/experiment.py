@@ -46,6 +46,9 @@ from decosim.rundir import (
 
 __all__ = ["ExperimentResult", "run_system"]
 
+#: record precision -> unit roundoff of its storage (largest relative rounding of a sample)
+_ROUNDING = {"float32": 2.0**-24, "float64": 2.0**-53}
+
 
 @dataclass(frozen=True)
 class ExperimentResult:
@@ -219,7 +222,10 @@ def _header(system: Any, selected: Sequence[Any]) -> dict[str, Any]:
             "inputs": system.inputs,
         },
         "engine": system.engine,
-        "record_precision": getattr(system, "record_precision", "float64"),
+        "record_precision": getattr(system, "record_precision", "float32"),
+        # the largest relative change storage makes to a recorded sample (unit roundoff);
+        # ``time`` is float64 and exact (t0 + r dt)
+        "record_rounding_rel": _ROUNDING.get(str(getattr(system, "record_precision", "float32"))),
         "record_every": int(getattr(system, "record_every", 1) or 1),
         "meta": dict(system.meta),
         "selected": [c.name for c in selected],
@@ -313,7 +319,7 @@ def run_system(
             "FMU files differ); pass the assembly of this system, or none"
         )
     every = int(getattr(system, "record_every", 1) or 1)
-    precision = str(getattr(system, "record_precision", "float64"))
+    precision = str(getattr(system, "record_precision", "float32"))
     folder = RunFolderWriter(out, overwrite=overwrite)
     folder.check()  # cheap refusals before any work
     expected = system.n_steps // every + 1

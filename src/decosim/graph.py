@@ -10,6 +10,8 @@ algebraic loop and is reported with the signals on it.
 
 from __future__ import annotations
 
+import bisect
+import heapq
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -174,43 +176,80 @@ def build_graph(
                 via = into.get((u.name, x))
                 if via is not None and via.src_parts[0] not in off:
                     deps[u.name, y].add(via.src_parts)
+    # Kahn's algorithm; each round takes the first unit (system order) with ready outputs
+    # and all its outputs ready at the start of the round (a heap of units instead of a
+    # scan of every node per round: O(n log n) instead of O(n^2) for n units)
     order_of = {u.name: i for i, u in enumerate(active)}
+    index_of = {n: j for j, n in enumerate(nodes)}
+    waiting = {n: len(deps[n]) for n in nodes}  # deps are outputs of active units, all in nodes
+    dependents: dict[tuple[str, str], list[tuple[str, str]]] = {n: [] for n in nodes}
+    for n in nodes:
+        for d in deps[n]:
+            dependents[d].append(n)
+    ready_of: dict[str, list[tuple[str, str]]] = {}
+    heap: list[int] = []
+
+    def _ready(n: tuple[str, str]) -> None:
+        lst = ready_of.setdefault(n[0], [])
+        if not lst:
+            heapq.heappush(heap, order_of[n[0]])
+        lst.append(n)
+
+    for n in nodes:
+        if not waiting[n]:
+            _ready(n)
     done: set[tuple[str, str]] = set()
     visits: list[str] = []
     batches: list[list[tuple[str, str]]] = []
-    remaining = list(nodes)
-    while remaining:
-        ready = [n for n in remaining if deps[n] <= done]
-        if not ready:
+    while len(done) < len(nodes):
+        if not heap:
+            remaining = [n for n in nodes if n not in done]
             raise AlgebraicLoopError(
                 "algebraic loop among direct-feedthrough signals: " + _cycle(remaining, deps)
             )
-        # visit whole units: take the first ready unit (system order) and all its ready outputs
-        first = min(ready, key=lambda n: order_of[n[0]])[0]
-        batch = [n for n in ready if n[0] == first]
+        first = active[heapq.heappop(heap)].name
+        batch = sorted(ready_of.pop(first), key=index_of.__getitem__)  # in output order
         if not visits or visits[-1] != first:
             visits.append(first)
             batches.append([])
         batches[-1].extend(batch)
         done.update(batch)
-        remaining = [n for n in remaining if n not in done]
+        for n in batch:
+            for d in dependents[n]:
+                waiting[d] -= 1
+                if not waiting[d]:
+                    _ready(d)
     # which visits must set inputs: the last visit of a unit with feedthrough, and an
     # earlier one whose dependent outputs are read before the unit is visited again
     consumers: dict[tuple[str, str], set[str]] = {}
     for c in connections:
         consumers.setdefault(c.src_parts, set()).add(c.dst_parts[0])
     last = {name: i for i, name in enumerate(visits)}
+    at: dict[str, list[int]] = {}  # visit indices of each unit, ascending
+    for i, name in enumerate(visits):
+        at.setdefault(name, []).append(i)
+
+    def _visited_between(unit: str, lo: int, hi: int) -> bool:
+        """Whether ``unit`` has a visit with index in ``(lo, hi)``."""
+        idx = at.get(unit, ())
+        k = bisect.bisect_right(idx, lo)
+        return k < len(idx) and idx[k] < hi
+
     visit_sets = []
     for i, (name, batch) in enumerate(zip(visits, batches, strict=True)):
-        unit = next(u for u in active if u.name == name)
+        unit = by_name[name]
         if not unit.has_feedthrough or not bound[name]:
             visit_sets.append(False)
             continue
         if i == last[name]:
             visit_sets.append(True)
             continue
-        between = set(visits[i + 1 : last[name]])
-        visit_sets.append(any(deps[n] and consumers.get(n, set()) & between for n in batch))
+        visit_sets.append(
+            any(
+                deps[n] and any(_visited_between(c, i, last[name]) for c in consumers.get(n, ()))
+                for n in batch
+            )
+        )
     return Graph(
         units=tuple(active),
         out_slices=out_slices,

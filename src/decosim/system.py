@@ -13,7 +13,7 @@ A system file (TOML) is checked against **one typed schema** and turned into a
     [[connections]] from = "a.y", to = "b.u", factor = 1.0, offset = 0.0
     [[faults]]     target = "floor1.u", kind = "step" | "stuck" | "noise", ...
     [[cases]]      name, parameters = {comp = {param = value}}, disable = [...], faults = [...]
-    [record]       signals = ["floor1.x", "ctrl*.u", ...], every = 1, precision = "float64"
+    [record]       signals = ["floor1.x", "ctrl*.u", ...], every = 1, precision = "float32"
     [meta]         free table for tools (family = "building", floors = [...], ...)
 
 The schema
@@ -207,8 +207,10 @@ class SystemSpec:
         matched by the master); ``None`` = every output and connected input.
     record_every : int
         Record every n-th communication point (``[record] every``).
-    record_precision : {"float64", "float32"}
-        Storage precision of recorded values (``[record] precision``).
+    record_precision : {"float32", "float64"}
+        Storage precision of recorded signal values (``[record] precision``;
+        default float32: 24 significant bits, relative rounding at most
+        ``2**-24`` per sample; ``time`` is always float64).
     coupling_check : bool
         Check before running that the communication step keeps the coupling
         stable (:mod:`decosim.coupling`); ``[simulation] coupling_check``.
@@ -233,7 +235,7 @@ class SystemSpec:
     meta: Mapping[str, Any] = field(default_factory=dict)
     coupling_check: bool = True
     record_every: int = 1
-    record_precision: str = "float64"
+    record_precision: str = "float32"
 
     @property
     def base_dir(self) -> Path:
@@ -336,7 +338,7 @@ class RecordTable(Table):
 
     signals: Annotated[list[SignalPattern], Field(min_length=1)] | None = None
     every: Annotated[int, Field(ge=1)] = 1
-    precision: Literal["float64", "float32"] = "float64"
+    precision: Literal["float64", "float32"] = "float32"
 
 
 class ConnectionTable(Table):
@@ -733,7 +735,7 @@ def _parse(data: Any, source: Path | None, label: str) -> SystemSpec:
         meta=sf.meta,
         coupling_check=st.coupling_check,
         record_every=rec.every if rec is not None else 1,
-        record_precision=rec.precision if rec is not None else "float64",
+        record_precision=rec.precision if rec is not None else "float32",
     )
 
 

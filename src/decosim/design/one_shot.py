@@ -379,10 +379,14 @@ def _one_shot_unknown(
         obj["kN"], obj["kP"] = scal[1], scal[2]
     ks = [np.linalg.solve(P.T, N.T).T for P, N in zip(Pv, Nv, strict=True)]  # k_i = N_i P_i^-1
     K = _block_diag(ks)
-    Ad = _block_diag([s.A for s in subs])
-    Bd = _block_diag([s.B for s in subs])
-    eig_full = np.linalg.eigvals(Ad + Bd @ K)
-    diverging = False if conditioned else _warn_diverging(alg, "one-shot design", K, Pv, margin)
+    # A_d + B_d K = diag(A_i + B_i k_i) is block diagonal: its spectrum is the union of the
+    # blocks' (N small eigenvalue problems instead of one dense one of size sum n_i)
+    eigs = [np.linalg.eigvals(s.A + s.B @ k) for s, k in zip(subs, ks, strict=True)]
+    eig_full = np.concatenate(eigs)
+    diverging = False
+    if not conditioned:  # ||diag(k_i)||_2 = max_i ||k_i||_2: pass the largest block
+        k_big = max(ks, key=lambda k: np.linalg.norm(k, 2) if k.size else 0.0)
+        diverging = _warn_diverging(alg, "one-shot design", k_big, Pv, margin)
     eqs = ("3-46", "3-47", "3-48") if conditioned else ("3-46",)
     results = []
     for i, s in enumerate(subs):
@@ -397,7 +401,7 @@ def _one_shot_unknown(
                 status=status,
                 margin=achieved,
                 solve_time=total,
-                closed_loop_eigs=np.linalg.eigvals(s.A + s.B @ k),
+                closed_loop_eigs=eigs[i],
                 info={
                     "equations": eqs,
                     "one_shot": True,

@@ -510,7 +510,10 @@ def building_system(
     for i, fl in enumerate(floors, start=1):
         signals += [f"{fl}.{v}" for v in ("x", "v", "drift", "f", "shear")]
         if controllers:
-            signals += [f"{fl}.u", f"ctrl{i}.sigma", f"ctrl{i}.u_lin", f"ctrl{i}.u_ism"]
+            # u_lin (= the command before faults minus u_ism) is left out: neither the
+            # metrics nor the figures need it, and it is an eighth of the output; record
+            # it with ``--record 'ctrl*.u_lin'`` or ``[record] signals``
+            signals += [f"{fl}.u", f"ctrl{i}.sigma", f"ctrl{i}.u_ism"]
     case_list: list[dict[str, Any]] = []
     if cases == "thesis":
         for cname, mode, on, faulty, K in fault_cases(n_floors):
