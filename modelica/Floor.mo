@@ -17,7 +17,8 @@ model Floor "One storey of a shear building with an MR damper (thesis Eqs. 3-70 
   parameter Real beta(min = 0) = 0.08 "Hysteresis velocity scale [s/m]";
   parameter Real rho0 = 0.43 "Hysteresis offset";
   parameter Real rho1 = 0.54 "Command-dependent hysteresis offset [1/V]";
-  parameter Integer damper_mode(min = 0, max = 2) = 2 "0 none, 1 passive (u = 0), 2 semi-active";
+  parameter Integer damper_mode(min = 0, max = 2) = 2 "0 none, 1 passive (constant command u_passive), 2 semi-active";
+  parameter Real u_passive = 0 "Constant command of the passive damper, damper_mode = 1 [V]: 0 is the thesis's passive damper (passive-off); -k0/k1 cancels the damper's stiffness (passive-on)";
   parameter Integer damper_geometry(min = 0, max = 1) = 0 "What the damper acts on: 0 the floor's motion relative to the ground (thesis Eqs. 3-77/3-80, reading R3.10), 1 the storey drift and drift rate (x - x_below, v - v_below)";
   // Interconnection and excitation
   input Real x_below(start = 0) "Displacement of the floor below [m]";
@@ -40,7 +41,7 @@ protected
 equation
   der(x) = v;
   m * der(v) = -k * (x - x_below) - c * (v - v_below) + k_above * (x_above - x) + c_above * (v_above - v) - c_abs * v - m * ag - f + f_above;
-  ueff = if damper_mode == 2 then u else 0;
+  ueff = if damper_mode == 2 then u elseif damper_mode == 1 then u_passive else 0;
   xd = if damper_geometry == 1 then x - x_below else x;
   vd = if damper_geometry == 1 then v - v_below else v;
   S = tanh(beta * vd + (rho0 + rho1 * ueff) * sign(xd));

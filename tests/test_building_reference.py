@@ -77,7 +77,7 @@ def rhs_factory(n: int, mode: int, geometry: str, profile: str, rec):
         dv = np.diff(v, prepend=0.0)
         force = k * dx + c * dv  # spring and dashpot of storey i (between floors i-1 and i)
         if mode:
-            uu = u if mode == 2 else 0.0 * u
+            uu = u  # mode 2: the controller's command; mode 1: the constant u_passive
             xd, vd = (dx, dv) if geometry == "drift" else (x, v)  # reading R3.10: rel. ground
             hyst = np.tanh(beta * vd + (rho0 + rho1 * uu) * np.sign(xd))
             force += c0 * vd + k0 * xd + a0 * hyst + h0 * uu + c1 * uu * vd + k1 * uu * xd  # Eq. 3-78
@@ -89,21 +89,33 @@ def rhs_factory(n: int, mode: int, geometry: str, profile: str, rec):
 
 
 @functools.lru_cache(maxsize=16)
-def _monolithic(n: int, mode: int, stop: float, geometry: str, profile: str):
-    return _solve(n, mode, builtin_record("elcentro-1940-ns"), stop, geometry, profile)
+def _monolithic(n: int, mode: int, stop: float, geometry: str, profile: str, u_passive: float):
+    return _solve(n, mode, builtin_record("elcentro-1940-ns"), stop, geometry, profile, u_passive)
 
 
-def monolithic(n: int, mode: int, rec, stop: float, geometry: str = "thesis", profile: str = "thesis"):
-    """Drifts of an n-floor shear building with passive/no MR dampers, by solve_ivp (cached)."""
+def monolithic(
+    n: int,
+    mode: int,
+    rec,
+    stop: float,
+    geometry: str = "thesis",
+    profile: str = "thesis",
+    u_passive: float = 0.0,
+):
+    """Drifts of an n-floor shear building with passive/no MR dampers, by solve_ivp (cached).
+
+    ``u_passive``: the passive damper's constant command (mode 1), 0 for the thesis's.
+    """
     assert rec.name == "elcentro-1940-ns"
-    return _monolithic(n, mode, stop, geometry, profile)
+    return _monolithic(n, mode, stop, geometry, profile, u_passive)
 
 
-def _solve(n: int, mode: int, rec, stop: float, geometry: str, profile: str):
+def _solve(n: int, mode: int, rec, stop: float, geometry: str, profile: str, u_passive: float = 0.0):
     rhs = rhs_factory(n, mode, geometry, profile, rec)
     t_eval = np.arange(0.0, stop + 1e-12, STEP)
+    u = np.full(n, u_passive if mode == 1 else 0.0)
     sol = solve_ivp(
-        lambda t, z: rhs(t, z, np.zeros(n)),
+        lambda t, z: rhs(t, z, u),
         (0.0, stop),
         np.zeros(2 * n),
         method="RK45",
@@ -129,13 +141,15 @@ def cosim(
     inputs: str = "linear",
     geometry: str = "thesis",
     profile: str = "thesis",
+    u_passive: float = 0.0,
+    stop: float = STOP,
 ):
     table = building_system(
         n,
         geometry=geometry,
         profile=profile,
         record=RECORD,
-        stop=STOP,
+        stop=stop,
         step=STEP,
         controllers=False,
         cases="nominal",
@@ -145,6 +159,8 @@ def cosim(
     for comp in table["components"]:
         if comp["type"] == "fmu":
             comp["parameters"]["damper_mode"] = mode
+            if u_passive:
+                comp["parameters"]["u_passive"] = u_passive
     table["record"]["signals"] = [f"floor{i}.drift" for i in range(1, n + 1)]
     system = parse_system(table)
     asm = assemble(system)
@@ -277,30 +293,42 @@ def test_semi_active_matches_monolithic_sampled_ismc(record, floor_fmu) -> None:
 
 
 # -- the physical storey damper: N = 10, 20, 50 uniform storeys ----------------------------------
+def _peak_rms(res, n: int) -> tuple[np.ndarray, np.ndarray]:
+    d = np.column_stack([res[f"floor{i}.drift"] for i in range(1, n + 1)])
+    return np.max(np.abs(d), axis=0), np.sqrt(np.mean(d**2, axis=0))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("n", [10, 20, 50])
 def test_drift_damper_building_matches_monolithic_and_the_passive_damper_helps(n: int, record, floor_fmu):
-    """Uniform storeys, storey dampers on the drift, the first 8 s of El Centro.
+    """Uniform storeys, storey dampers on the drift, El Centro (0.348 g).
 
-    What holds (measured, also over the whole record): the passive damper
-    lowers the RMS drift of every storey and the largest peak drift of the
-    building; for N = 10 it lowers the peak drift of every storey. It does not
-    lower the peak drift of every storey for N = 20 (storeys 7-8, +5 %) and
-    N = 50 (storey 24, +2 %): the MR damper adds stiffness k0 = 0.18 MN/m (11 %
-    of the storey's) and little damping to the low modes, which shifts the
-    modes against the record's spectrum.
+    The passive-on damper (constant command ``PASSIVE_ON_V`` = -k0/k1 = 529 V, at
+    which the Eq. 3-78 damper adds no stiffness: a dashpot c0 + c1 u = 35 kN s/m)
+    lowers the peak drift of every storey, over the first 8 s (where the
+    co-simulation is also checked against the monolithic model) and over the
+    whole record. The thesis's passive damper (u = 0, passive-off) is a spring
+    k0 = 0.18 MN/m (11 % of the storey's stiffness) beside a dashpot c0 = 7 kN s/m:
+    its stiffness raises every mode's frequency by 5.5 % while its dashpot adds
+    only 0.27 % (N = 20) or 0.11 % (N = 50) damping to the first mode, so some
+    storeys' peaks grow (storeys 7-8 at N = 20, by 4-5 %); it still lowers every
+    storey's RMS drift and the building's largest peak drift, which is asserted.
     """
+    from decosim.families.building import PASSIVE_ON_V
+
     peaks, rms = {}, {}
-    for mode in (0, 1):
-        res = cosim(n, mode, geometry="drift", profile="uniform")
-        _, ref = monolithic(n, mode, record, STOP, geometry="drift", profile="uniform")
+    for label, mode, u0 in (("none", 0, 0.0), ("off", 1, 0.0), ("on", 1, PASSIVE_ON_V)):
+        res = cosim(n, mode, geometry="drift", profile="uniform", u_passive=u0)
+        _, ref = monolithic(n, mode, record, STOP, geometry="drift", profile="uniform", u_passive=u0)
         assert_agrees(res, ref, n)
-        d = np.column_stack([res[f"floor{i}.drift"] for i in range(1, n + 1)])
-        peaks[mode], rms[mode] = np.max(np.abs(d), axis=0), np.sqrt(np.mean(d**2, axis=0))
-    assert np.all(rms[1] < rms[0])
-    assert peaks[1].max() < peaks[0].max()
-    worse = np.nonzero(peaks[1] >= peaks[0])[0] + 1
-    if n == 10:
-        assert worse.size == 0
-    else:
-        assert worse.size <= 0.1 * n, f"storeys where passive >= none: {worse}"
+        peaks[label], rms[label] = _peak_rms(res, n)
+    assert np.all(peaks["on"] < peaks["none"]), np.nonzero(peaks["on"] >= peaks["none"])[0] + 1
+    assert np.all(rms["on"] < rms["none"])
+    assert np.all(rms["off"] < rms["none"])
+    assert peaks["off"].max() < peaks["none"].max()
+    # the whole record (53.7 s; the co-simulation agrees with the monolithic model above)
+    whole = {
+        label: _peak_rms(cosim(n, mode, geometry="drift", profile="uniform", u_passive=u0, stop=53.7), n)[0]
+        for label, mode, u0 in (("none", 0, 0.0), ("on", 1, PASSIVE_ON_V))
+    }
+    assert np.all(whole["on"] < whole["none"]), np.nonzero(whole["on"] >= whole["none"])[0] + 1

@@ -87,6 +87,29 @@ __all__ = ["FmuUnit", "load_slave"]
 _EXTRACTED: dict[tuple[str, float], str] = {}
 
 
+_DESCRIPTIONS: dict[tuple[str, int, int], Any] = {}
+
+
+def _read_once(path: Path, where: str) -> Any:
+    """:func:`decosim.fmus.inspect.read_fmu`, parsed once per file version.
+
+    A 1000-floor building has 1000 instances of one FMU: the description is
+    parsed once, not 1000 times (it is only read). The key is the resolved path
+    with the file's modification time and size, so a rebuilt FMU is read again.
+    """
+    from decosim.fmus.inspect import read_fmu
+
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    except OSError:
+        return read_fmu(path, where)  # raises the error naming the file
+    md = _DESCRIPTIONS.get(key)
+    if md is None:
+        md = _DESCRIPTIONS[key] = read_fmu(path, where)
+    return md
+
+
 def _extract_once(path: Path) -> str:
     key = (str(path.resolve()), path.stat().st_mtime)
     if key not in _EXTRACTED:
@@ -332,12 +355,10 @@ class FmuUnit(Unit):
         where: str = "",
         port_map: Mapping[str, str] | None = None,
     ) -> None:
-        from decosim.fmus.inspect import read_fmu
-
         self.name = name
         self.path = Path(path)
         self.where = where or name
-        md = read_fmu(self.path, self.where)
+        md = _read_once(self.path, self.where)
         self.model_description = md
         self.port_map = self._check_port_map(md, port_map or {})
         role = {var: r for r, var in self.port_map.items()}  # FMU name -> the name decosim uses

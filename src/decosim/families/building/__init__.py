@@ -17,6 +17,7 @@ from typing import Any
 
 from decosim.families.building.generator import (
     GEOMETRIES,
+    PASSIVE_ON_V,
     SCENARIO_2732,
     THESIS_CASES,
     StoreyTable,
@@ -31,6 +32,7 @@ from decosim.family import register_family
 
 __all__ = [
     "GEOMETRIES",
+    "PASSIVE_ON_V",
     "SCENARIO_2732",
     "THESIS_CASES",
     "BuildingFamily",

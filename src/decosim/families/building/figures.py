@@ -37,7 +37,7 @@ __all__ = ["BAR_LIMIT", "building_figures", "draw_figures"]
 
 #: grouped bars up to this many storeys, height profiles beyond
 BAR_LIMIT = 12
-_BASE = ("no damper", "passive", "semi-active")
+_BASE = ("no damper", "passive", "passive-on", "semi-active")
 
 
 def _read(run: Any, case: str, want: list[str]) -> pd.DataFrame:
@@ -181,7 +181,7 @@ def draw_figures(
     )
 
     # -- damper hysteresis --------------------------------------------------------------------
-    hcases = [c for c in ("passive", "semi-active") if c in cases]
+    hcases = [c for c in ("passive", "passive-on", "semi-active") if c in cases]
     hcases += [c for c in cases if c not in _BASE][:1]
     if hcases:
         note("hysteresis.png")

@@ -44,6 +44,7 @@ from decosim.errors import ConfigError
 
 __all__ = [
     "GEOMETRIES",
+    "PASSIVE_ON_V",
     "SCENARIO_2732",
     "THESIS_CASES",
     "StoreyTable",
@@ -79,6 +80,13 @@ SCENARIO_2732: tuple[dict[str, Any], ...] = (
     },
     {"target": "floor1.u", "kind": "step", "K": 1.0, "start": 18.0},
 )
+
+#: Floor.mo's MR-damper stiffness terms (Eq. 3-78): ``k0`` [N/m] and ``k1`` [N/(m V)].
+_K0, _K1 = 1.8e5, -340.0
+#: The constant command at which the MR damper of Eq. 3-78 adds no stiffness,
+#: ``k0 + k1 u = 0``: u = 529.4 V. The damper is then a dashpot ``c0 + c1 u = 35.1 kN s/m``
+#: (5.0 times ``c0``) with a constant force ``h0 u = 529 N`` and the +-31 N hysteresis.
+PASSIVE_ON_V = -_K0 / _K1
 
 #: The cases of section 3.4.1/3.4.2 for the 3-floor building:
 #: (name, damper mode, controllers on, faulty floors, K). :func:`fault_cases` gives them for any N.
@@ -530,6 +538,17 @@ def building_system(
                     {"target": f"floor{f}.u", "kind": "step", "K": K, "start": fault_start} for f in faulty
                 ]
             case_list.append(case)
+            if cname == "passive" and geometry == "drift":
+                # the passive damper at the command that cancels its stiffness (PASSIVE_ON_V):
+                # the passive-off damper (u = 0) adds k0 = 11 % of a thesis storey's stiffness,
+                # which shifts every mode of a tall, lightly damped building by +5.5 %
+                on_case: dict[str, Any] = {
+                    "name": "passive-on",
+                    "parameters": {fl: {"damper_mode": 1, "u_passive": PASSIVE_ON_V} for fl in floors},
+                }
+                if ctrls:
+                    on_case["disable"] = list(ctrls)
+                case_list.append(on_case)
         if scenario_2732 and controllers:
             case_list.append(
                 {
