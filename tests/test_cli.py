@@ -90,6 +90,8 @@ def tiny(tmp_path: Path, floor_fmu: Path) -> Path:
     table = building_system(3, stop=0.2, step=1e-3)
     table["cases"] = [c for c in table["cases"] if c["name"] in ("no damper", "70% fault floor 1")]
     assert len(table["cases"]) == 2
+    table["record"]["signals"] += [f"ctrl{i}.u_lin" for i in (1, 2, 3)]  # not recorded by default
+    table["record"]["precision"] = "float64"  # the fault check below is to 1e-9
     path = tmp_path / "tiny.toml"
     path.write_text(building_toml(table))
     return path

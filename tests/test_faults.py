@@ -199,6 +199,7 @@ def test_section_2732_scenario_reaches_the_plant_as_specified(floor_fmu) -> None
     case = next(c for c in table["cases"] if c["name"] == "stuck/noise/failure floor 1")
     # passive plants ignore u, so the loop stays bounded and the command itself can be checked
     case["parameters"] = {f"floor{i}": {"damper_mode": 1} for i in (1, 2, 3)}
+    table["record"]["signals"].append("ctrl1.u_lin")  # not recorded by default
     system = parse_system(table)
     asm = assemble(system)
     spec = next(c for c in system.cases if c.name == "stuck/noise/failure floor 1")

@@ -30,6 +30,7 @@ def overlapping(floor_fmu):
         f"ctrl{i}.floor{j}_{v}" for i in (1, 2, 3) for j in (1, 2, 3) if i != j for v in ("x", "v")
     ]
     table["record"]["signals"] += ["ctrl1.ctrl2_u", "ctrl2.ctrl3_u"]
+    table["record"]["signals"] += [f"ctrl{i}.u_lin" for i in (1, 2, 3)]  # not recorded by default
     res, asm = _run(table, "semi-active")
     return table, res, asm
 

@@ -156,7 +156,9 @@ def test_finished_run_folder_and_open_run(done: Path, floor_fmu) -> None:
     asm = assemble(sysm)
     with Master(asm.units, sysm.connections, sysm.step, sysm.scheme, sysm.record, sysm.inputs) as m:
         ref = m.run(sysm.stop, sysm.cases[0], sysm.faults)
-    np.testing.assert_array_equal(one["floor3.x"].to_numpy(), ref["floor3.x"])
+    # stored as float32 (the default): the in-memory float64 values rounded to nearest
+    assert one["floor3.x"].dtype == np.float32
+    np.testing.assert_array_equal(one["floor3.x"].to_numpy(), ref["floor3.x"].astype(np.float32))
     with pytest.raises(ConfigError, match=r"floor9\.x"):
         run.frame(columns=["floor9.x"])
     assert list(run.read_case("no damper", ["floor9.x", "floor1.x"]).columns) == ["time", "floor1.x"]
