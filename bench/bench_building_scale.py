@@ -13,6 +13,8 @@ For every N (each in a fresh process, so peak memory is that N's own):
 - ``run_s``: the ``semi-active`` case, the full record (53.7 s = 53 700 steps),
   native engine where available;
 - ``peak_rss_MB``: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` of the process;
+- ``load_1min``, ``load_1min_end``: the 1-minute load average at the start and end
+  of that N (2 cores: above 2 the timings are stretched by other work);
 - ``disk_MB``: the recorded signals as ``decosim run`` writes them
   (:class:`decosim.rundir.ParquetRecorder`, float32, zstd, row groups of about
   16 MB): storey drift, damper force and command of every floor plus the ground.
@@ -53,7 +55,7 @@ def one(n: int, stop: float, out: Path) -> dict[str, float]:
     from decosim.rundir import ParquetRecorder
     from decosim.system import parse_system
 
-    row: dict[str, float] = {"floors": n}
+    row: dict[str, float] = {"floors": n, "load_1min": os.getloadavg()[0]}
     table = building_system(n, record=RECORD, stop=stop, step=1e-3)
     table["cases"] = [c for c in table["cases"] if c["name"] == "semi-active"]
     table["record"]["signals"] = ["ground.value"] + [
@@ -85,6 +87,7 @@ def one(n: int, stop: float, out: Path) -> dict[str, float]:
     master.terminate()
     row["disk_MB"] = path.stat().st_size / 1e6
     row["peak_rss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    row["load_1min_end"] = os.getloadavg()[0]  # the machine is shared: say how busy it was
     return row
 
 
@@ -109,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         "run_s",
         "peak_rss_MB",
         "disk_MB",
+        "load_1min",
+        "load_1min_end",
     )
     print(" ".join(f"{c:>13s}" for c in cols), flush=True)
     for n in args.floors:

@@ -49,7 +49,8 @@ CASES = [
 @pytest.fixture(scope="module")
 def system_file(tmp_path_factory, floor_fmu) -> Path:
     table = building_system(3, stop=STOP, name="building-elcentro-15s")
-    assert [c["name"] for c in table["cases"]] == CASES
+    assert [c["name"] for c in table["cases"]] == [*CASES, "passive-on"]
+    table["cases"] = table["cases"][: len(CASES)]  # the section 3.4 cases are enough here
     path = tmp_path_factory.mktemp("kill") / "elcentro-15s.toml"
     path.write_text(building_toml(table))
     return path

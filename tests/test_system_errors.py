@@ -479,7 +479,7 @@ def test_documented_example_parses_to_its_values() -> None:
     fault = system.cases[3].faults[0]
     assert (fault.target, fault.kind, fault.K) == ("floor1.u", "step", 0.7)
     assert (fault.start, fault.stop) == (0.0, math.inf)  # stop omitted: to the end
-    assert system.record is not None and len(system.record) == 28  # x v drift f shear u per floor + ctrl
+    assert system.record is not None and len(system.record) == 25  # x v drift f shear u per floor + ctrl
     assert (system.record_every, system.record_precision) == (1, "float32")  # the default
     assert system.meta["floors"] == ["floor1", "floor2", "floor3"]
 

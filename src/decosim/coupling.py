@@ -483,9 +483,18 @@ def monolithic_matrix(plan: RunPlan, lin: Mapping[str, LinearUnit]) -> np.ndarra
         for j, (c, s) in enumerate(zip(cols, up.sources, strict=True)):
             DF[c, s] += fac[j]
     Mx = np.eye(size) - DF
-    if np.linalg.matrix_rank(Mx) < size:
+    # The graph has no loop of declared feedthrough (build_graph refuses one) and D keeps
+    # only declared feedthrough, so I - DF is unit triangular up to a permutation and
+    # regular. A rank test (SVD with a tolerance relative to the largest entry) called it
+    # singular for a 100-floor building, whose feedthrough gains reach 1.6e6: solve, and
+    # refuse only a result that is not finite.
+    try:
+        X = np.linalg.solve(Mx, Cb)
+    except np.linalg.LinAlgError:
+        X = None
+    if X is None or not np.all(np.isfinite(X)):
         raise ConfigError("coupling: the linearised direct feedthrough forms a singular algebraic loop")
-    return A + Bb @ np.linalg.solve(Mx, Cb)
+    return A + Bb @ X
 
 
 def spectral_radius(M: np.ndarray) -> float:

@@ -89,6 +89,35 @@ _EXTRACTED: dict[tuple[str, float], str] = {}
 
 _DESCRIPTIONS: dict[tuple[str, int, int], Any] = {}
 
+#: class -> ((function name, argnames, argtypes, restype), ...) as fmpy's loader sets them
+_PROTOTYPES: dict[type, tuple[tuple[str, Any, Any, Any], ...]] = {}
+
+
+class FMU2CachedSlave(FMU2Slave):  # fmpy picks the FMI version from the class name
+    """``FMU2Slave`` whose FMI function prototypes are worked out once per class.
+
+    fmpy's loader derives each function's ctypes prototype from the Python
+    method's signature (``inspect.signature``, about 35 functions) for every
+    instance: tens of milliseconds, a minute for 1000 floors. The prototypes
+    depend on the class only; the first instance runs fmpy's loader and later
+    ones apply its result to their own library's function pointers.
+    """
+
+    def _loadFunctions(self) -> None:
+        protos = _PROTOTYPES.get(type(self))
+        if protos is None:
+            super()._loadFunctions()
+            _PROTOTYPES[type(self)] = tuple(
+                (name, f.argnames, f.argtypes, f.restype) for name, f in self._functions.items()
+            )
+            return
+        for name, argnames, argtypes, restype in protos:
+            c_fun = getattr(self.dll, name)  # FMI 2: the C name is the method's name
+            c_fun.argnames = argnames
+            c_fun.argtypes = argtypes
+            c_fun.restype = restype
+            self._functions[name] = c_fun
+
 
 def _read_once(path: Path, where: str) -> Any:
     """:func:`decosim.fmus.inspect.read_fmu`, parsed once per file version.
@@ -208,7 +237,7 @@ def load_slave(
         except Exception as exc:  # zipfile / OS errors of a damaged archive
             raise FmuError(f"{prefix}cannot extract FMU {path}: {exc}") from exc
         try:
-            fmu = FMU2Slave(
+            fmu = FMU2CachedSlave(
                 guid=md.guid,
                 unzipDirectory=unzipdir,
                 modelIdentifier=md.coSimulation.modelIdentifier,

@@ -68,8 +68,11 @@ def build(specs: Sequence[FmuSpec], ctx: BuildContext) -> None:
     from decosim.fmu_unit import FmuUnit
 
     system = ctx.system
+    resolved: dict[str, Path] = {}  # a 1000-floor building names one FMU 1000 times: hash it once
     for spec in specs:
-        path = resolve_fmu(spec.fmu, system.base_dir, spec.where)
+        path = resolved.get(spec.fmu)
+        if path is None:
+            path = resolved[spec.fmu] = resolve_fmu(spec.fmu, system.base_dir, spec.where)
         unit = FmuUnit(spec.name, path, {}, spec.where, port_map=spec.ports)
         unit.set_parameters(spec.parameters, f"{spec.where}.parameters")  # check_parameters
         for case in system.cases:

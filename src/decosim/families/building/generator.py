@@ -538,17 +538,18 @@ def building_system(
                     {"target": f"floor{f}.u", "kind": "step", "K": K, "start": fault_start} for f in faulty
                 ]
             case_list.append(case)
-            if cname == "passive" and geometry == "drift":
-                # the passive damper at the command that cancels its stiffness (PASSIVE_ON_V):
-                # the passive-off damper (u = 0) adds k0 = 11 % of a thesis storey's stiffness,
-                # which shifts every mode of a tall, lightly damped building by +5.5 %
-                on_case: dict[str, Any] = {
-                    "name": "passive-on",
-                    "parameters": {fl: {"damper_mode": 1, "u_passive": PASSIVE_ON_V} for fl in floors},
-                }
-                if ctrls:
-                    on_case["disable"] = list(ctrls)
-                case_list.append(on_case)
+        if geometry == "drift":
+            # last, so the section 3.4 cases keep their places: the passive damper at the
+            # command that cancels its stiffness (PASSIVE_ON_V); the passive-off damper
+            # (u = 0) adds k0 = 11 % of a thesis storey's stiffness, which shifts every mode
+            # of a tall, lightly damped building by +5.5 %
+            on_case: dict[str, Any] = {
+                "name": "passive-on",
+                "parameters": {fl: {"damper_mode": 1, "u_passive": PASSIVE_ON_V} for fl in floors},
+            }
+            if ctrls:
+                on_case["disable"] = list(ctrls)
+            case_list.append(on_case)
         if scenario_2732 and controllers:
             case_list.append(
                 {
