@@ -415,6 +415,9 @@ def test_a_diverging_case_is_reported_and_the_other_cases_still_run(tmp_path) ->
 
     table = generator_system_small()
     table["cases"].insert(0, {"name": "blow-up", "parameters": {"turb_o": {"Tqop": -1e-3}}})
+    # float64 storage: the blow-up passes 3.4e38 before the FMU fails, which float32 (the
+    # default) would store as inf, and the metrics would call the case "diverged"
+    table.setdefault("record", {})["precision"] = "float64"
     res = run_system(table, tmp_path / "run", progress=False, log=lambda s: None)
     assert [p.name for p in res.figures] == ["fig5-5_no_fault.png"]  # thesis figure number in the name
     assert res.run.status == "completed"

@@ -73,7 +73,7 @@ CRITERIA = {
     "J14_mean_power": "mean total damper power / (uncontrolled peak velocity x weight)",
 }
 
-_CHUNK = 64  # floors read at a time: memory stays bounded for 1000-floor runs
+_CHUNK = 16  # floors read at a time: memory stays bounded (about 40 MB per chunk at 53 701 rows)
 
 
 @dataclass
