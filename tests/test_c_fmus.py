@@ -183,6 +183,27 @@ def test_discard_in_a_run_folder_says_ended(cfmus, tmp_path):
     assert "ended by stopper" in run.table()
 
 
+
+def test_a_campaign_run_ended_by_an_fmu_is_finished_not_failed(cfmus, tmp_path):
+    """In a campaign, an FMU-ended run keeps its rows, says who ended it, and is not run again."""
+    from decosim.campaign.runner import execute_run
+
+    table = {
+        "name": "stopper",
+        "simulation": {"step": 0.1, "stop": 1.0},
+        "components": [{"name": "stopper", "type": "fmu", "fmu": str(cfmus["Stopper"])}],
+        "cases": [{"name": "short"}],
+    }
+    out = tmp_path / "runs" / "r0"
+    row = execute_run("r0", json.dumps(table), None, str(out), figures=False, reuse=False)
+    assert row["status"] == "ended", row
+    assert "ended by stopper at t = 0.5 s" in row["error"] and row["error_type"] == ""
+    # resumed: the folder says ended, so the run is read back, not repeated
+    stamp = (out / "run.json").stat().st_mtime_ns
+    again = execute_run("r0", json.dumps(table), None, str(out), figures=False, reuse=False)
+    assert again["status"] == "ended" and (out / "run.json").stat().st_mtime_ns == stamp
+
+
 # -- the relay: Integer, Boolean and String ports ---------------------------------------------
 def _relay(u, bias, enable, lo=0.3, hi=0.7, level=2.0, inverted=False):
     """The relay's outputs at t_0 … t_n from the inputs it saw in each step (hand-computed)."""

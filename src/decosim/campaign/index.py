@@ -3,7 +3,8 @@
 The index has one row per run of the campaign: ``run_id``, ``grid_index``, the
 axis values (``fault_kind``, ``K``, ``location``, ``start``, ``record``,
 ``scale``, ``mismatch_<name>``, ``variant``), ``status`` (``pending``,
-``completed``, ``failed``), ``attempts``, ``error`` (the last one),
+``completed``, ``ended`` (an FMU ended the run: rows kept, see :data:`FINISHED`),
+``failed``), ``attempts``, ``error`` (the last one or the end message),
 ``error_type``, ``errors`` (JSON list of every attempt's error), ``seconds``
 and ``cpu_seconds`` (worker wall and CPU time of the last attempt),
 ``assembly_reused`` (the run went on the worker's assembly of an earlier run),
@@ -30,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 __all__ = [
+    "FINISHED",
     "INDEX_FILE",
     "STATUS_COLUMNS",
     "flatten_metrics",
@@ -41,6 +43,10 @@ __all__ = [
 ]
 
 INDEX_FILE = "index.parquet"
+
+#: Run statuses that are final: ``completed``, and ``ended`` (an FMU ended the run with
+#: fmi2Discard: rows and metrics up to that time are kept, and a retry would end the same way).
+FINISHED = ("completed", "ended")
 
 #: Bookkeeping columns (the rest are parameters and metrics).
 STATUS_COLUMNS = (
@@ -95,7 +101,9 @@ def flatten_metrics(metrics: pd.DataFrame | None) -> dict[str, float]:
 
 
 def folder_status(run_dir: Path) -> tuple[str, str]:
-    """``(status, error)`` of a run folder: ``completed``, ``failed``, ``interrupted`` or ``missing``.
+    """``(status, error)`` of a run folder: completed, ended, failed, interrupted or missing.
+
+    For ``ended`` (an FMU ended the run) the second item is the end message.
 
     Reads ``run.json`` (the output-folder protocol): its ``status`` field, or,
     for folders written before the protocol had one, ``completed`` when every
@@ -112,7 +120,7 @@ def folder_status(run_dir: Path) -> tuple[str, str]:
         return "interrupted", "run.json is not a table"
     status = data.get("status")
     if isinstance(status, str):
-        err = data.get("error") or ""
+        err = data.get("error") or (data.get("message") if status == "ended" else "") or ""
         if status == "running":
             return "interrupted", "run.json says running (the process that wrote it is gone)"
         return status, str(err)

@@ -180,6 +180,7 @@ def campaign_report(
                     "value": val if not (isinstance(val, float) and math.isnan(val)) else "",
                     "runs": len(g),
                     "completed": int((g["status"] == "completed").sum()),
+                    "ended": int((g["status"] == "ended").sum()),
                     "failed": int((g["status"] == "failed").sum()),
                     "stable_fraction": float(g["stable"].mean()),
                     f"{mcol}_mean": float(m.mean()) if len(m) else math.nan,
@@ -194,6 +195,7 @@ def campaign_report(
             {
                 "runs": len(df),
                 "completed": int((df["status"] == "completed").sum()),
+                "ended": int((df["status"] == "ended").sum()),
                 "failed": int((df["status"] == "failed").sum()),
                 "pending": int((df["status"] == "pending").sum()),
                 "stable": int(df["stable"].sum()),

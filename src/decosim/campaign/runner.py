@@ -41,6 +41,7 @@ import pandas as pd
 
 from decosim.campaign.expand import Expansion, RunPlan, expand
 from decosim.campaign.index import (
+    FINISHED,
     INDEX_FILE,
     flatten_metrics,
     folder_metrics,
@@ -100,8 +101,8 @@ class CampaignResult:
 
     @property
     def all_completed(self) -> bool:
-        """True when every run of the campaign has completed."""
-        return bool(self.index["status"].eq("completed").all())
+        """True when every run of the campaign has finished (completed, or ended by an FMU)."""
+        return bool(self.index["status"].isin(FINISHED).all())
 
 
 def default_out(campaign: CampaignSpec) -> Path:
@@ -185,8 +186,9 @@ def execute_run(
     row: dict[str, Any] = {"run_id": run_id, "worker": f"{socket.gethostname()}:{os.getpid()}"}
     system = None
     try:
-        if folder_status(out)[0] == "completed":  # finished by an earlier attempt whose result was lost
-            row.update(status="completed", error="", error_type="", **flatten_metrics(folder_metrics(out)))
+        done, said = folder_status(out)
+        if done in FINISHED:  # finished by an earlier attempt whose result was lost
+            row.update(status=done, error=said, error_type="", **flatten_metrics(folder_metrics(out)))
             row["seconds"] = time.perf_counter() - t0
             return row
         system = parse_system(json.loads(table_json), Path(source) if source else None)
@@ -195,10 +197,12 @@ def execute_run(
             system, out, figures=figures, progress=False, overwrite=True, log=_quiet, assembly=asm
         )
         status, err = folder_status(out)
-        if status != "completed":
+        if status not in FINISHED:
             raise DecosimError(f"run folder says {status}: {err}")
         metrics = res.metrics if isinstance(res.metrics, pd.DataFrame) else folder_metrics(out)
-        row.update(status="completed", error="", error_type="", **flatten_metrics(metrics))
+        # "ended": an FMU ended the run (fmi2Discard); its rows and metrics are kept and
+        # it is not retried (it would end the same way), the message says by whom and when
+        row.update(status=status, error=err, error_type="", **flatten_metrics(metrics))
         row["assembly_reused"] = reused
     except DecosimError as exc:
         row.update(status="failed", error=str(exc)[:4000], error_type=type(exc).__name__)
@@ -315,13 +319,13 @@ def _initial_rows(
         attempts = int(p.get("attempts") or 0)
         errors = json.loads(p["errors"]) if p.get("errors") else []
         status, _ = folder_status(out / "runs" / plan.run_id)
-        if status == "completed":
-            if p.get("status") == "completed":
+        if status in FINISHED:
+            if p.get("status") == status:
                 row.update({k: v for k, v in p.items() if k not in row})
             else:  # finished but not indexed (the client was killed): read the folder back
                 row.update(
-                    status="completed",
-                    error="",
+                    status=status,
+                    error=folder_status(out / "runs" / plan.run_id)[1],
                     error_type="",
                     attempts=max(attempts, 1),
                     errors=json.dumps(errors),
@@ -619,6 +623,8 @@ def summary_line(res: CampaignResult) -> str:
     """One line: how many runs completed, failed, were skipped."""
     st = res.index["status"].value_counts()
     return (
-        f"{len(res.index)} runs: {int(st.get('completed', 0))} completed, {int(st.get('failed', 0))} failed "
+        f"{len(res.index)} runs: {int(st.get('completed', 0))} completed, "
+        + (f"{int(st['ended'])} ended by an FMU, " if st.get("ended", 0) else "")
+        + f"{int(st.get('failed', 0))} failed "
         f"({res.ran} run now, {res.skipped} already done or out of retries) in {res.seconds:.1f} s"
     )
