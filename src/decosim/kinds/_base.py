@@ -55,6 +55,7 @@ __all__ = [
     "Table",
     "VarName",
     "VarNames",
+    "check_gain_source",
     "did_you_mean",
 ]
 
@@ -259,3 +260,25 @@ class Kind:
     spec: type[ComponentSpec]
     build: Callable[[Sequence[Any], BuildContext], None]
     phase: int = 0
+
+
+def check_gain_source(spec: Any) -> None:
+    """A controller's gains come from one of ``design``, ``gains`` or ``gains_from``.
+
+    For the kinds that take all three (``ismc``, ``oismc``): more than one is an
+    error, and ``design_options`` is refused unless the gains are designed.
+    Called from the kind's ``model_validator(mode="after")``.
+    """
+    given = [k for k in ("design", "gains", "gains_from") if getattr(spec, k) is not None]
+    if len(given) > 1:
+        raise PydanticCustomError(
+            "exclusive",
+            "expected one of design, gains or gains_from, got {given}",
+            {"given": " and ".join(given), "at": given[-1]},
+        )
+    if spec.design_options and given and given[0] != "design":
+        raise PydanticCustomError(
+            "exclusive",
+            "design_options is only used by a design, not with {given}",
+            {"given": given[0], "at": "design_options"},
+        )

@@ -49,7 +49,6 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
-from pydantic_core import PydanticCustomError
 
 from decosim.errors import ConfigError
 from decosim.kinds._base import (
@@ -63,6 +62,7 @@ from decosim.kinds._base import (
     Positive,
     Table,
     VarNames,
+    check_gain_source,
 )
 
 __all__ = ["KIND", "OismcGains", "OismcSpec", "build"]
@@ -135,19 +135,7 @@ class OismcSpec(ComponentSpec):
 
     @model_validator(mode="after")
     def _one_gain_source(self) -> OismcSpec:
-        given = [k for k in ("design", "gains", "gains_from") if getattr(self, k) is not None]
-        if len(given) > 1:
-            raise PydanticCustomError(
-                "exclusive",
-                "expected one of design, gains or gains_from, got {given}",
-                {"given": " and ".join(given), "at": given[-1]},
-            )
-        if self.design_options and given and given[0] != "design":
-            raise PydanticCustomError(
-                "exclusive",
-                "design_options is only used by a design, not with {given}",
-                {"given": given[0], "at": "design_options"},
-            )
+        check_gain_source(self)
         return self
 
     @property
