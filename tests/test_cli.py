@@ -83,6 +83,28 @@ def test_new_building_to_stdout_without_controllers(capsys) -> None:
     assert table["simulation"]["stop"] == 1.0
 
 
+
+def test_new_building_two_level(tmp_path: Path, capsys, monkeypatch) -> None:
+    """``--two-level``: the chapter 2 coordinator on a generated N-floor building (issue 8)."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["new", "building", "--floors", "6", "--two-level", "--coordinator-period", "0.005",
+                 "--stop", "1", "-o", "f.toml"]) == 0  # fmt: skip
+    system = load_system(tmp_path / "f.toml")
+    kinds = [c.type for c in system.components]
+    assert kinds.count("lqr_local") == 6 and kinds.count("coordinator") == 1
+    assert "ismc" not in kinds and "hinf" not in kinds  # H-infinity only up to 3 floors
+    assert system.component("coordinator").options["update_period"] == 0.005
+    assert [c.name for c in system.cases] == ["no control", "two-level"]
+    assert main(["new", "building", "--floors", "3", "--two-level", "--stop", "1", "-o", "g.toml"]) == 0
+    assert "hinf" in [c.type for c in load_system(tmp_path / "g.toml").components]
+    with pytest.raises(SystemExit) as bad:
+        main(["new", "building", "--two-level", "--coordinator-period", "0", "-o", "h.toml"])
+    assert bad.value.code == 2
+    # every option is used or refused: a period without --two-level is an error
+    assert main(["new", "building", "--coordinator-period", "0.005", "-o", "h.toml"]) == 2
+    assert "--coordinator-period: only used with --two-level" in capsys.readouterr().err
+    assert not (tmp_path / "h.toml").exists()
+
 # -- run ---------------------------------------------------------------------------
 @pytest.fixture
 def tiny(tmp_path: Path, floor_fmu: Path) -> Path:

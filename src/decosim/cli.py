@@ -413,6 +413,8 @@ def cmd_new(args: argparse.Namespace) -> int:
             f"--name: expected a non-empty name without '/', '\\', quotes or spaces around it, got {name!r}"
         )
     _check_record_option(args.record, args.output)
+    if args.coordinator_period is not None and not args.two_level:
+        raise ConfigError("--coordinator-period: only used with --two-level")
     n = args.stop / args.step
     if abs(n - round(n)) > 1e-9 * max(1.0, n):
         raise ConfigError(
@@ -428,9 +430,16 @@ def cmd_new(args: argparse.Namespace) -> int:
         record=args.record,
         stop=args.stop,
         step=args.step,
-        controllers=not args.no_controllers,
+        controllers=not (args.no_controllers or args.two_level),
         name=name,
     )
+    if args.two_level:
+        from decosim.families.two_level import add_two_level
+
+        # the H-infinity baseline only where its LMI is verified (3 floors; see add_two_level)
+        table = add_two_level(
+            table, cases="basic", update_period=args.coordinator_period, hinf=args.floors <= 3, name=name
+        )
     source = Path(args.output).resolve() if args.output not in (None, "-") else None
     parse_system(table, source)  # never write a file `decosim run` would refuse
     text = building_toml(table)
@@ -618,6 +627,18 @@ def build_parser(for_command: str | None = None) -> argparse.ArgumentParser:
     n.add_argument("--name", help="system name (default: building-<floors>)")
     n.add_argument(
         "--no-controllers", action="store_true", help="no ISMC controllers (passive and no-damper cases)"
+    )
+    n.add_argument(
+        "--two-level",
+        action="store_true",
+        help="chapter 2 instead of ISMC: linear actuators, a local LQR per storey and a coordinator "
+        "(Eqs. 2-54 ... 2-58); cases no control and two-level (and H-infinity for up to 3 floors)",
+    )
+    n.add_argument(
+        "--coordinator-period",
+        type=_positive_seconds,
+        metavar="SECONDS",
+        help="with --two-level: the coordinator's update period (default: every step)",
     )
     n.add_argument("-o", "--output", metavar="FILE", help="file to write (default: standard output)")
     # building family: damper geometry and storey profile (decosim.families.building.generator)
