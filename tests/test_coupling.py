@@ -124,6 +124,31 @@ def test_scalar_largest_safe_step_is_where_the_hand_map_reaches_one(scheme) -> N
     assert over.largest_safe_step == pytest.approx(lo, rel=2e-6)
 
 
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_a_slowly_decaying_model_is_judged_by_its_own_decay(scheme) -> None:
+    """A lightly damped oscillator decays by 2e-7 per step, less than the 1e-6 margin.
+
+    Gauss-Seidel keeps that decay exactly (its map has det = e^2 with a complex pair,
+    so |lambda| = e = exp(a h), by hand): it must be accepted, not refused for being
+    slower than the fixed margin (the false refusal of 100-storey buildings, whose
+    1 - rho_mono is 1.5e-7). Jacobi adds |g|^2 to |lambda|^2 (|lambda|^2 = e^2 + g^2 > 1):
+    refused.
+    """
+    a, h = -2e-4, 1e-3
+    units = [Scalar("p1", a, 1.0, 1.0), Scalar("p2", a, -1.0, 0.0)]
+    conns = [ConnectionSpec("p2.y", "p1.u"), ConnectionSpec("p1.y", "p2.u")]
+    res = coupling_of_case(Master(units, conns, h, scheme, inputs="hold"))
+    e = math.exp(a * h)
+    g = (e - 1.0) / a
+    assert res.monolithic_stable and 1 - res.rho_monolithic == pytest.approx(-math.expm1(a * h), rel=1e-9)
+    assert 1 - res.rho_monolithic < 1e-6  # below the fixed margin
+    if scheme == "gauss-seidel":
+        assert res.rho_cosim == pytest.approx(e, rel=1e-12) and res.ok
+    else:
+        assert res.rho_cosim == pytest.approx(math.hypot(e, g), rel=1e-12)
+        assert res.rho_cosim > 1 and not res.ok
+
 # -- the 3-floor building ---------------------------------------------------------------
 SCHEMES = ["gauss-seidel", "jacobi"]
 INPUTS = ["linear", "hold"]

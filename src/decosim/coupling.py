@@ -41,7 +41,12 @@ that of the monolithic model, ``rho_mono = max |eig(expm(A_mono h))|``
 (``A_mono``: every linearised unit, all connections closed algebraically, as
 :mod:`decosim.linear_system` does for the plants). A step is refused
 (:class:`~decosim.errors.CouplingError`) when the monolithic model is
-asymptotically stable (``rho_mono < 1``) and ``rho_cosim >= 1 - margin``.
+asymptotically stable (``rho_mono < 1``) and ``rho_cosim >= 1 - d``, where the
+required decay per step is ``d = min(margin, (1 - rho_mono) / 2)``: the fixed
+margin, or, for a model that itself decays more slowly than twice the margin
+per step (a tall, lightly damped building: ``1 - rho_mono`` = 1.5e-7 at 100
+storeys), half of the monolithic decay, so that a co-simulation which keeps
+the monolithic model's damping is never refused.
 The largest safe step is found on the same map: a geometric scan (ratio
 1.25) from the configured step towards the first unsafe step, then
 bisection to a relative 1e-6.
@@ -143,7 +148,7 @@ class CaseCoupling:
     step : float
         The configured communication step [s].
     largest_safe_step : float
-        Largest step with ``rho_cosim < 1 - margin`` [s] (``inf`` if none was
+        Largest step with ``rho_cosim < 1 - d`` [s] (module docstring; ``inf`` if none was
         found up to 1e3 times the step; nan if the monolithic model is not stable).
     ok : bool
         False if the step makes the stable monolithic model unstable.
@@ -505,24 +510,24 @@ def spectral_radius(M: np.ndarray) -> float:
 
 
 # --------------------------------------------------------------------------- the check
-def _largest_safe(rho, h0: float, limit: float) -> float:
-    """Largest ``h`` with ``rho(h) < limit``, searched from ``h0`` (scan, then bisection)."""
+def _largest_safe(safe, h0: float) -> float:
+    """Largest ``h`` with ``safe(h)``, searched from ``h0`` (scan, then bisection)."""
     ratio = 1.25
-    if rho(h0) < limit:
+    if safe(h0):
         lo, hi = h0, h0 * ratio
-        while rho(hi) < limit:
+        while safe(hi):
             lo, hi = hi, hi * ratio
             if hi > 1e3 * h0:
                 return math.inf
     else:
         hi, lo = h0, h0 / ratio
-        while rho(lo) >= limit:
+        while not safe(lo):
             hi, lo = lo, lo / ratio
             if lo < 1e-6 * h0:
                 return 0.0
     while hi - lo > 1e-6 * lo:
         mid = 0.5 * (lo + hi)
-        if rho(mid) < limit:
+        if safe(mid):
             lo = mid
         else:
             hi = mid
@@ -550,7 +555,7 @@ def coupling_of_case(
     step : float, optional
         The step to judge (default ``master.step``).
     margin : float
-        ``rho_cosim >= 1 - margin`` is unsafe.
+        ``rho_cosim >= 1 - min(margin, (1 - rho_mono) / 2)`` is unsafe (module docstring).
     discretisation : {"rk4", "exact"}
         How FMUs step (module docstring).
     cache : dict, optional
@@ -574,12 +579,14 @@ def coupling_of_case(
     def rho(hh: float) -> float:
         return spectral_radius(step_map(plan, lin, hh))
 
+    def limit(hh: float) -> float:  # 1 - the decay per step a safe step keeps
+        return 1.0 - min(margin, -0.5 * math.expm1(hh * re_max))
+
     rho_co = rho(h)
-    limit = 1.0 - margin
     if stable:
-        ok = rho_co < limit
+        ok = rho_co < limit(h)
         search = (not ok) if safe_step is None else safe_step
-        safe = _largest_safe(rho, h, limit) if search else math.nan
+        safe = _largest_safe(lambda hh: rho(hh) < limit(hh), h) if search else math.nan
     else:
         safe, ok = math.nan, True
     return CaseCoupling(plan.case.name, rho_co, rho_mono, h, safe, ok, stable, unmodelled)
