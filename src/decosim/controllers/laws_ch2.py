@@ -31,23 +31,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from decosim.controllers.laws import _mat  # the one checked matrix argument of every law
 from decosim.errors import ConfigError
 from decosim.symbolic import LawBuilder, SymbolicLaw, rk4, signal_names
 
 __all__ = ["coordinator_law", "lqr_local_law", "lti_controller_law", "sum_law"]
-
-
-def _mat(value: Any, name: str, shape: tuple[int | None, int | None]) -> np.ndarray:
-    try:
-        a = np.atleast_2d(np.asarray(value, dtype=float))
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{name}: expected a numeric matrix, got {value!r}") from exc
-    for k, (want, got) in enumerate(zip(shape, a.shape, strict=True)):
-        if want is not None and want != got:
-            raise ConfigError(f"{name}: expected shape {shape} (dimension {k}), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ConfigError(f"{name}: entries must be finite")
-    return a
 
 
 def lqr_local_law(K_x: Any, *, first_floor: bool, coordinated: bool) -> SymbolicLaw:
