@@ -355,7 +355,7 @@ def law_library(law: Any) -> LawLibrary:
     text = law.c_source(_LAW_PREFIX).encode()
     digest = hashlib.sha256(text)
     cache = _cache()
-    src = cache / f"law-{hashlib.sha256(text).hexdigest()[:16]}.c"
+    src = cache / f"law-{digest.hexdigest()[:16]}.c"  # before _compile_cached feeds it the flags
     if not src.is_file():
         fd, tmp = tempfile.mkstemp(prefix=".law-", suffix=".c.part", dir=cache)
         with os.fdopen(fd, "wb") as fh:
