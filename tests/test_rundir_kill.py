@@ -5,6 +5,9 @@ The system is ``building-elcentro`` (all seven cases) shortened to the first
 ``decosim run`` command line (:func:`decosim.cli.main`) in a process of its
 own, forked from this warm interpreter (imports and FMU cache loaded once, so
 start-up is short); one more run is a fresh ``python -m decosim.cli`` process.
+The two moments that must catch a case half-way run on the Python engine, whose
+case lasts about a second; on the native engine a case can end within the
+50 ms delay, and the signal then lands between cases.
 A moment is found by watching ``run.json`` (start-up, mid-case, between cases,
 metrics, figures). Afterwards every file in the folder must be readable, and
 ``open_run`` must say exactly which cases completed: the same as the case files
@@ -189,7 +192,10 @@ MOMENTS = [
 def test_kill(sig, moment, cond, delay, partial, system_file, reference, tmp_path) -> None:
     out = tmp_path / "run"
     ctx = multiprocessing.get_context("fork")
-    proc = ctx.Process(target=_child, args=(["run", str(system_file), "--out", str(out), "--no-progress"],))
+    argv = ["run", str(system_file), "--out", str(out), "--no-progress"]
+    if partial:  # a native case lasts ~30 ms on a quiet machine: the signal could land between cases
+        argv += ["--engine", "python"]
+    proc = ctx.Process(target=_child, args=(argv,))
     proc.start()
     try:
         seen = _wait(proc, out, cond)
