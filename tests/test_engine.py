@@ -110,7 +110,12 @@ def test_closed_loop_equals_python(closed_loop, native_calls, scheme, inputs, ca
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
-def test_stuck_and_noise_faults_factors_offsets_equal_python(closed_loop, native_calls, scheme) -> None:
+def test_stuck_and_noise_faults_factors_offsets_equal_python(
+    closed_loop, native_calls, scheme, monkeypatch
+) -> None:
+    # blocks of 3 rows: the noise windows span many block boundaries (the native
+    # engine draws each block's noise before its kernel call)
+    monkeypatch.setattr("decosim.master.block_rows", lambda n_rows: min(n_rows, 3))
     system, asm = closed_loop
     case = {c.name: c for c in system.cases}["semi-active"]
     faults = (

@@ -19,7 +19,7 @@ from decosim.building import building_system
 from decosim.controllers.ismc import IsmcController, IsmcParameters
 from decosim.errors import ConfigError, DivergenceError, RunInterrupted, SimulationError
 from decosim.fmu_unit import FmuUnit
-from decosim.master import BLOCK_ROWS_MAX, Master, RunPlan, block_rows
+from decosim.master import BLOCK_ROWS_MAX, BLOCK_ROWS_MIN, Master, RunPlan, block_rows
 from decosim.recording import MemoryRecorder
 from decosim.records import Record, RecordUnit
 from decosim.system import CaseSpec, ConnectionSpec, FaultSpec, parse_system
@@ -113,9 +113,11 @@ def test_plan_is_frozen_and_named() -> None:
 
 
 def test_block_rows_is_half_a_percent_bounded() -> None:
-    assert block_rows(1) == 1
-    assert block_rows(501) == 2
-    assert block_rows(53701) == 268
+    assert block_rows(1) == 1  # fewer rows than the floor: one block of all of them
+    assert block_rows(100) == 100
+    assert block_rows(501) == BLOCK_ROWS_MIN == 128  # 0.5 % would be 2 rows
+    assert block_rows(2001) == 128
+    assert block_rows(53701) == 268  # 0.5 %
     assert block_rows(10**8) == BLOCK_ROWS_MAX
 
 

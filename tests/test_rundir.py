@@ -430,7 +430,8 @@ def test_a_long_run_streams_blocks_and_its_memory_does_not_grow(tmp_path, monkey
             tracemalloc.stop()
         n_rows = round(stop / 1e-3) + 1
         assert sum(blocks) == n_rows and len(blocks) > 1
-        assert max(blocks) <= max(1, min(4096, int(np.ceil(0.005 * n_rows)) + 1))  # contract 1
+        # contract 1: blocks of about 0.5 % of the rows, at least 128 rows (all rows when fewer)
+        assert max(blocks) <= max(min(n_rows, 128), min(4096, int(np.ceil(0.005 * n_rows)) + 1))
         run = open_run(tmp_path / f"s{stop:g}")
         assert run.cases["nominal"].rows == n_rows
     n_cols = len(open_run(tmp_path / "s120").columns)

@@ -339,7 +339,15 @@ fmi2Status fmi2Reset(fmi2Component c)
 #define FW_GET_MODES (FW_MODE_INIT | FW_MODE_STEP | FW_MODE_TERMINATED | FW_MODE_ERROR)
 #define FW_SET_MODES (FW_MODE_INSTANTIATED | FW_MODE_INIT | FW_MODE_STEP)
 
-static int fw_check_vr(fw_instance_t *s, const char *fn, fmi2ValueReference vr, fw_type_t type)
+/* The checks of every get/set: a fast test inline, the full check (with its
+ * message) out of line, reached only by a call that fails the fast test. */
+#if defined(__GNUC__)
+#define FW_COLD __attribute__((cold, noinline))
+#else
+#define FW_COLD
+#endif
+
+FW_COLD static int fw_check_vr_full(fw_instance_t *s, const char *fn, fmi2ValueReference vr, fw_type_t type)
 {
     static const char *const type_names[] = {"Real", "Integer"};
     if (vr >= (fmi2ValueReference)MODEL_NVARS) {
@@ -354,7 +362,8 @@ static int fw_check_vr(fw_instance_t *s, const char *fn, fmi2ValueReference vr, 
     return 1;
 }
 
-static int fw_check_settable(fw_instance_t *s, const char *fn, fmi2ValueReference vr, double value)
+FW_COLD static int fw_check_settable_full(fw_instance_t *s, const char *fn, fmi2ValueReference vr,
+                                          double value)
 {
     const fw_var_t *v = &fw_vars[vr];
     switch (v->kind) {
@@ -389,6 +398,20 @@ static int fw_check_settable(fw_instance_t *s, const char *fn, fmi2ValueReferenc
         return 0;
     }
     return 1;
+}
+
+static inline int fw_check_vr(fw_instance_t *s, const char *fn, fmi2ValueReference vr, fw_type_t type)
+{
+    if (vr < (fmi2ValueReference)MODEL_NVARS && fw_vars[vr].type == type) return 1;
+    return fw_check_vr_full(s, fn, vr, type);
+}
+
+/* An input inside its declared range passes the full check below; all else goes to it. */
+static inline int fw_check_settable(fw_instance_t *s, const char *fn, fmi2ValueReference vr, double value)
+{
+    const fw_var_t *v = &fw_vars[vr];
+    if (v->kind == FW_INPUT && value >= v->min && value <= v->max && isfinite(value)) return 1;
+    return fw_check_settable_full(s, fn, vr, value);
 }
 
 static int fw_args_ok(fw_instance_t *s, const char *fn, const void *vr, size_t nvr,

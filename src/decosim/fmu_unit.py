@@ -158,8 +158,12 @@ _DO_STEP = ct.CFUNCTYPE(ct.c_int, ct.c_void_p, ct.c_double, ct.c_double, ct.c_in
 
 
 def _raw(dll: Any, name: str, proto: Any) -> Any:
-    """``name`` of ``dll`` as a ctypes function of prototype ``proto``."""
-    return proto(ct.cast(getattr(dll, name), ct.c_void_p).value)
+    """``name`` of ``dll`` as a ctypes function of prototype ``proto`` (made once per library object)."""
+    made = dll.__dict__.setdefault("_decosim_raw", {})
+    fn = made.get(name)
+    if fn is None:
+        fn = made[name] = proto(ct.cast(getattr(dll, name), ct.c_void_p).value)
+    return fn
 
 
 def _address(a: Any) -> ct.c_void_p:
@@ -560,7 +564,14 @@ class FmuUnit(Unit):
         return [v.name for v in self._vars.values() if v.causality == "parameter"]
 
     def bind(self, inputs: Sequence[str]) -> None:
-        """Build the value-reference and value arrays of the connected inputs."""
+        """Build the value-reference and value arrays of the connected inputs.
+
+        Binding the inputs already bound (every run of a case binds again) only
+        detaches: the arrays and calls built for them stand.
+        """
+        if getattr(self, "_in", None) is not None and tuple(inputs) == self._bound:
+            self.detach()
+            return
         unknown = [n for n in inputs if n not in self.inputs]
         if unknown:
             raise ConfigError(

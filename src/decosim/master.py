@@ -75,6 +75,7 @@ the unit and a step that would work.
 
 from __future__ import annotations
 
+import copy
 import fnmatch
 import inspect
 import logging
@@ -96,6 +97,7 @@ from decosim.units import Unit
 
 __all__ = [
     "BLOCK_ROWS_MAX",
+    "BLOCK_ROWS_MIN",
     "FaultPlan",
     "Interpolation",
     "Master",
@@ -111,7 +113,7 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-#: ``hook(steps_done, steps_total)``, called at every record block boundary (~200 times per run).
+#: ``hook(steps_done, steps_total)``, called at every record block boundary (up to ~200 times per run).
 ProgressHook = Callable[[int, int], None]
 #: ``stop_requested() -> bool``, asked at every record block boundary.
 StopHook = Callable[[], bool]
@@ -120,9 +122,19 @@ StopHook = Callable[[], bool]
 BLOCK_ROWS_MAX = 4096
 
 
+#: Smallest record block [rows] (fewer when the run has fewer rows).
+BLOCK_ROWS_MIN = 128
+
+
 def block_rows(n_rows: int) -> int:
-    """Rows per record block: about 0.5 % of ``n_rows``, at most 4096, at least 1."""
-    return max(1, min(BLOCK_ROWS_MAX, n_rows // 200))
+    """Rows per record block: about 0.5 % of ``n_rows``, within [128, 4096] (all rows when fewer).
+
+    The 0.5 % gives a progress bar about 200 steps; the floor of 128 rows keeps
+    short runs from paying a block's fixed cost (a recorder write, a progress
+    report, a native kernel call) every few rows: a 2 s run at 1 ms has 16
+    blocks, not 200.
+    """
+    return max(1, min(BLOCK_ROWS_MAX, max(n_rows // 200, min(n_rows, BLOCK_ROWS_MIN))))
 
 
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
@@ -131,6 +143,18 @@ def _frozen(a: np.ndarray | None) -> np.ndarray | None:
     a = np.array(a)  # own copy
     a.setflags(write=False)
     return a
+
+
+#: Plans a :class:`Master` keeps (a campaign worker cycles through its cases' plans).
+_PLANS_KEPT = 8
+
+
+def _same(a: Any, b: Any) -> bool:
+    """``a == b`` for plan keys; False where a value cannot be compared (e.g. an array)."""
+    try:
+        return bool(a == b)
+    except (TypeError, ValueError):
+        return False
 
 
 # --------------------------------------------------------------------------- the plan
@@ -400,6 +424,10 @@ class Master:
             u.name: dict(getattr(u, "parameters", {})) for u in self.units if hasattr(u, "set_parameters")
         }
         self._steps_checked: set[tuple[Any, ...]] = set()
+        # plans built, newest last: (stop, t0, every, case as it was, faults) -> plan
+        self._plans: list[tuple[tuple[Any, ...], RunPlan]] = []
+        # id(plan) -> (plan, why the native engine cannot run it or None)
+        self._native_why: dict[int, tuple[RunPlan, str | None]] = {}
         #: How the last :meth:`run` was ended by a unit (:class:`RunEnded`), or None.
         self.last_end: RunEnded | None = None
 
@@ -465,6 +493,11 @@ class Master:
     ) -> RunPlan:
         """Check a case and lay it out for the executors (no unit is stepped or changed).
 
+        The plan is built once: a later call with equal arguments (the case and
+        faults compared by value, as they were when the plan was built) returns
+        the same frozen :class:`RunPlan`, so :meth:`check_case` followed by
+        :meth:`run`, or a campaign worker's repeated cases, lay a case out once.
+
         Parameters
         ----------
         stop : float
@@ -502,6 +535,19 @@ class Master:
         case = case or CaseSpec("nominal")
         if not isinstance(case, CaseSpec):
             raise ConfigError(f"case must be a CaseSpec, got {type(case).__name__}")
+        key = (float(stop), float(t0), every, case, tuple(faults))
+        for seen, built in reversed(self._plans):
+            if _same(seen, key):
+                return built
+        built = self._build_plan(stop, case, tuple(faults), t0, every, n_steps)
+        self._plans = [*self._plans[-(_PLANS_KEPT - 1) :], (copy.deepcopy(key), built)]
+        return built
+
+    def _build_plan(
+        self, stop: float, case: CaseSpec, faults: tuple[FaultSpec, ...], t0: float, every: int, n_steps: int
+    ) -> RunPlan:
+        """:meth:`plan` after its argument checks: the layout of one case (not cached)."""
+        h = self.step
         parameters = self._case_parameters(case)
         known = {u.name for u in self.units}
         bad = [d for d in case.disable if d not in known]
@@ -715,7 +761,13 @@ class Master:
         if self.engine != "python":  # the same loop in C when every unit and fault has a native form
             from decosim.engine import native
 
-            why = native.unsupported(plan)
+            seen = self._native_why.get(id(plan))
+            if seen is None or seen[0] is not plan:  # asked once per plan: the answer is the plan's
+                seen = (plan, native.unsupported(plan))
+                kept = {id(built) for _, built in self._plans}  # forget the plans no longer kept
+                self._native_why = {k: v for k, v in self._native_why.items() if k in kept}
+                self._native_why[id(plan)] = seen
+            why = seen[1]
             if why is None:
                 executor = native.run
                 self.last_engine = "native"

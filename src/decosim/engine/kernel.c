@@ -364,8 +364,12 @@ int decosim_run(plan_t *p, int64_t k_stop)
             p->done = 1;
             return 0;
         }
-        memcpy(p->b_prev, p->b_k, nbytes);
-        memcpy(p->b_k, buf, nbytes);
+        { /* the values at t_{k-1} and t_k for the slopes: rotate, then copy t_k once */
+            double *older = p->b_prev;
+            p->b_prev = p->b_k;
+            p->b_k = older;
+            memcpy(p->b_k, buf, nbytes);
+        }
         /* 3. step */
         if (p->jacobi) {
             for (int32_t s = 0; s < p->n_step; s++) {
