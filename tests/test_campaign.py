@@ -565,3 +565,25 @@ def test_shipped_campaign_example_checks():
     exp = expand(root / "examples" / "campaigns" / "building-faults.toml")
     assert len(exp.runs) == 200 and exp.grid_size == (24 + 8 + 1) * 4 * 3 * 2
     assert {r.params["record"] for r in exp.runs} == {"elcentro", "northridge", "loma-prieta", "san-fernando"}
+
+
+@pytest.mark.parametrize(("n_runs", "workers"), [(1, 2), (24, 1), (24, 2), (48, 2), (200, 2), (1000, 8)])
+def test_default_batches_shrink_to_single_runs_and_cover_every_run_once(n_runs, workers) -> None:
+    from decosim.campaign.runner import _batches
+
+    sizes = _batches(None, n_runs, workers)
+    assert sum(sizes) == n_runs and all(1 <= s <= 8 for s in sizes)
+    assert sizes == sorted(sizes, reverse=True)  # large first, small last
+    assert sizes[-1] == 1  # the last task is one run: the workers finish together
+    # each task takes about a third of the runs left per worker
+    left = n_runs
+    for s in sizes:
+        assert s == min(8, math.ceil(left / (3 * workers)))
+        left -= s
+
+
+def test_a_given_batch_size_is_kept_with_the_rest_in_the_last_task() -> None:
+    from decosim.campaign.runner import _batches
+
+    assert _batches(4, 10, 2) == [4, 4, 2]
+    assert _batches(1, 3, 2) == [1, 1, 1]

@@ -426,6 +426,19 @@ def _use_forkserver() -> None:
         ctx.set_forkserver_preload(list(_PRELOAD))  # no effect once the server runs (it has them)
 
 
+#: Dask settings of the local cluster decosim starts (not of a cluster given with
+#: ``--scheduler``): its housekeeping off or slowed, so that on a small machine the
+#: cores go to the runs. With Dask's defaults an idle 2-worker cluster here takes
+#: 14 % of a core (a 10 ms statistical profiler in every worker, 20 ms event-loop
+#: ticks and 100 ms memory polls in every process); with these, 1.8 %.
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,  # decosim never reads Dask's task profiles
+    "distributed.admin.tick.interval": "1s",  # event-loop health check (warns after 3 s blocked)
+    "distributed.admin.system-monitor.interval": "5s",  # dashboard metrics; there is no dashboard
+    "distributed.worker.memory.monitor-interval": "1s",  # spill/pause/terminate thresholds
+}
+
+
 def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     import dask
     from distributed import Client, LocalCluster
@@ -437,7 +450,7 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
             raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from exc
     n = workers or max(1, (os.cpu_count() or 1))
     _use_forkserver()
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES, **QUIET_CLUSTER}):
         cluster = LocalCluster(
             n_workers=n,
             threads_per_worker=1,
@@ -536,9 +549,10 @@ def _execute_all(
             from tqdm import tqdm
 
             bar = tqdm(total=len(exp.runs), initial=skipped, unit="run", desc=exp.campaign.name)
-        size = _batch_size(exp.campaign.run.batch, len(todo), _n_workers(client, workers))
+        sizes = _batches(exp.campaign.run.batch, len(todo), _n_workers(client, workers))
         reuse = exp.campaign.run.reuse_assembly
-        for i in range(0, len(todo), size):
+        starts = [sum(sizes[:j]) for j in range(len(sizes))]
+        for i, size in zip(starts, sizes, strict=True):
             batch = todo[i : i + size]
             args = [
                 (
@@ -612,11 +626,23 @@ def _n_workers(client: Any, workers: int | None) -> int:
         return max(1, workers or 1)
 
 
-def _batch_size(batch: int | None, n_runs: int, n_workers: int) -> int:
-    """Runs per task: ``batch``, or about four tasks per worker with at most 8 runs each."""
-    if batch is not None:
-        return batch
-    return max(1, min(8, n_runs // (4 * n_workers)))
+def _batches(batch: int | None, n_runs: int, n_workers: int) -> list[int]:
+    """Runs per task, in submission order: ``batch`` each, or shrinking batches.
+
+    By default each task takes a third of the runs left per worker, at most 8
+    (guided self-scheduling): the first tasks are large (little scheduling per
+    run), the last ones single runs, so no worker sits idle while another
+    finishes a large last batch (with equal batches of 6, the idle tail was
+    about half a batch, ~10 % of a short campaign on 2 workers).
+    """
+    sizes: list[int] = []
+    left = n_runs
+    while left > 0:
+        size = batch if batch is not None else max(1, min(8, math.ceil(left / (3 * n_workers))))
+        size = min(size, left)
+        sizes.append(size)
+        left -= size
+    return sizes
 
 
 def summary_line(res: CampaignResult) -> str:

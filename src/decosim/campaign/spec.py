@@ -222,9 +222,10 @@ class RunOptions(_Model):
         LMI designs, the FMU instances, reset between runs) for runs that
         differ only in their case.
     batch : int, optional
-        Runs per Dask task (default: about four tasks per worker, at most 8
-        runs each); larger batches cost less scheduling per run, smaller ones
-        balance the workers better at the end of a campaign.
+        Runs per Dask task (default: shrinking batches, each a third of the
+        runs left per worker, at most 8 runs); larger batches cost less
+        scheduling per run, smaller ones balance the workers better at the end
+        of a campaign.
     """
 
     max_retries: Annotated[int, Field(ge=0, le=100)] = 2
