@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -189,10 +190,14 @@ def _warm_exp(exp, tmp: Path, workers: int, tag: str):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=24, help="runs of the scaling campaign (multiple of 4)")
+    ap.add_argument(
+        "--runs", type=int, default=96, help="runs of the scaling campaign (multiple of 4; default 96)"
+    )
     ap.add_argument("--stop", type=float, default=1.0, help="simulated seconds per run (1 ms steps)")
     ap.add_argument("--skip-200", action="store_true", help="skip the 200-run campaign")
-    ap.add_argument("--repeat", type=int, default=1, help="alternate 1 and 2 workers this many times")
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="alternate 1 and 2 workers this many times (default 3)"
+    )
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-campaign-"))
     try:
@@ -230,7 +235,8 @@ def main() -> None:
         lines = [
             f"campaign, 1 worker (best)   : {one['wall']:8.2f} s  {r1:6.2f} runs/s  (load {one['load']:.1f})",
             f"campaign, 2 workers (best)  : {two['wall']:8.2f} s  {r2:6.2f} runs/s  (load {two['load']:.1f})",
-            f"speed-up 2 vs 1 workers     : {r2 / r1:8.2f}x  (target >= 1.7x)",
+            f"speed-up 2 vs 1 workers     : {r2 / r1:8.2f}x  (best of each; target >= 1.7x); median of the "
+            f"pairs {statistics.median(a['wall'] / b['wall'] for a, b in zip(ones, twos, strict=True)):.2f}x",
             f"task time on a worker : {one['task'] * ms:8.1f} ms/run wall, {one['task_cpu'] * ms:.1f} ms CPU"
             f" (1 worker); {two['task'] * ms:.1f} ms wall, {two['task_cpu'] * ms:.1f} ms CPU (2 workers)",
             f"machinery overhead/run: {(one['wall'] / n - t_bare) * ms:8.1f} ms"

@@ -52,7 +52,7 @@ re-read outputs read back after the step, untouched since, is skipped (from
 
 Recording. Rows go to a :class:`~decosim.recording.Recorder` in consecutive
 blocks of :attr:`RecordPlan.block_rows` rows (about 0.5 % of the run, at most
-4096, at least 1); the executor holds one block, so memory does not grow with
+4096, at least 128 or all rows when fewer); the executor holds one block, so memory does not grow with
 the run. At every block boundary the progress hook is called and
 ``stop_requested()`` is asked (:class:`~decosim.errors.RunInterrupted`).
 
