@@ -153,10 +153,10 @@ def assemble(system: SystemSpec) -> Assembly:
     """
     ctx = BuildContext(system)
     try:
-        for kind in sorted(KINDS.values(), key=lambda k: k.phase):
+        used = {c.type for c in system.components}  # only these kinds' modules are imported
+        for kind in sorted((KINDS[t] for t in KINDS if t in used), key=lambda k: k.phase):
             specs = [c for c in system.components if c.type == kind.type]
-            if specs:
-                kind.build(specs, ctx)
+            kind.build(specs, ctx)
     except BaseException:
         for u in ctx.units.values():
             with contextlib.suppress(Exception):  # best effort while reporting the first error

@@ -48,7 +48,7 @@ import math
 import re
 import tomllib
 import unicodedata
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -80,13 +80,14 @@ __all__ = [
     "ComponentSpec",
     "ConnectionSpec",
     "FaultSpec",
-    "SystemFile",
+    "SystemFile",  # noqa: F822 - the module's __getattr__ builds it (with every kind) on first use
     "SystemSpec",
     "case_slug",
     "format_errors",
     "load_system",
     "parse_system",
     "read_toml",
+    "system_file",
 ]
 
 COMPONENT_TYPES = tuple(KINDS)
@@ -411,17 +412,69 @@ class CaseTable(Table):
     faults: list[FaultTable] = Field(default_factory=list)
 
 
-class SystemFile(Table):
-    """The whole file, exactly as written (before the cross-checks)."""
+def _system_file_class(types: tuple[str, ...]) -> type[Table]:
+    _Components = Annotated[list[component_union(types)], Field(min_length=1)]  # type: ignore[valid-type]
 
-    name: SystemName | None = None
-    simulation: SimulationTable
-    components: Annotated[list[component_union()], Field(min_length=1)]  # type: ignore[valid-type]
-    connections: list[ConnectionTable] = Field(default_factory=list)
-    faults: list[FaultTable] = Field(default_factory=list)
-    cases: list[CaseTable] = Field(default_factory=list)
-    record: RecordTable | None = None
-    meta: dict[str, Any] = Field(default_factory=dict)
+    class SystemFile(Table):
+        """The whole file, exactly as written (before the cross-checks)."""
+
+        name: SystemName | None = None
+        simulation: SimulationTable
+        components: _Components
+        connections: list[ConnectionTable] = Field(default_factory=list)
+        faults: list[FaultTable] = Field(default_factory=list)
+        cases: list[CaseTable] = Field(default_factory=list)
+        record: RecordTable | None = None
+        meta: dict[str, Any] = Field(default_factory=dict)
+
+    SystemFile.__qualname__ = "SystemFile"
+    return SystemFile
+
+
+_SYSTEM_FILES: dict[tuple[str, ...], type[Table]] = {}
+
+
+def system_file(types: Iterable[str] | None = None) -> type[Table]:
+    """The model of a whole system file whose components are of the kinds ``types``.
+
+    The model is the same for every file; only the union of component specs is
+    cut to the kinds a file uses, so that reading a file of FMUs and records
+    neither imports the controllers' kind modules nor builds their validators.
+    A component of another kind is refused by the union with the same error
+    (:func:`format_errors` lists every known type), and :func:`_parse` uses the
+    whole union whenever a component's ``type`` is not a known tag.
+
+    Parameters
+    ----------
+    types : iterable of str, optional
+        Known ``type`` tags; all of them by default (``SystemFile``).
+    """
+    wanted = set(KINDS if types is None else types)
+    key = tuple(t for t in KINDS if t in wanted)
+    model = _SYSTEM_FILES.get(key)
+    if model is None:
+        model = _SYSTEM_FILES[key] = _system_file_class(key)
+    return model
+
+
+def _kinds_used(raw: Any) -> tuple[str, ...] | None:
+    """The known ``type`` tags of ``raw``'s components, or None if any is missing or unknown."""
+    comps = raw.get("components") if isinstance(raw, dict) else None
+    if not isinstance(comps, list) or not comps:
+        return None
+    tags = set()
+    for c in comps:
+        tag = c.get("type") if isinstance(c, dict) else None
+        if not isinstance(tag, str) or tag not in KINDS:
+            return None
+        tags.add(tag)
+    return tuple(tags)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "SystemFile":  # the model of any file: imports every kind
+        return system_file()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # =================================================================================
@@ -577,7 +630,7 @@ def _fault_spec(f: StepFault | StuckFault | NoiseFault, where: str) -> FaultSpec
     )
 
 
-def _cross_check(sf: SystemFile, data: Any, label: str) -> list[str]:
+def _cross_check(sf: Any, data: Any, label: str) -> list[str]:
     """The checks that need the whole file; one line per problem."""
     problems: list[str] = []
 
@@ -688,7 +741,7 @@ def _parse(data: Any, source: Path | None, label: str) -> SystemSpec:
         raise ConfigError(f"{label}: expected a table (mapping) of the system, got {type(data).__name__}")
     raw = _plain(data)
     try:
-        sf = SystemFile.model_validate(raw)
+        sf = system_file(_kinds_used(raw)).model_validate(raw)
     except ValidationError as exc:
         lines = format_errors(exc, raw, label)
         err = ConfigError("\n".join(lines))

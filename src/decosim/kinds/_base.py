@@ -69,7 +69,9 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
 class Table(BaseModel):
     """A table of a system file: frozen, strict, finite numbers, no unknown keys."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+    # defer_build: a model's validator is built when it is first used (for a system file:
+    # once, inside the file's model), not when its class is created at import
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False, defer_build=True)
 
     @model_validator(mode="before")
     @classmethod
