@@ -21,7 +21,6 @@ import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 from decosim._filelock import locked
 from decosim._resources import data_dir
@@ -499,6 +498,10 @@ int fw_model_jac(const double** arg, double** res, int* iw, double* w)
 
 
 def _model_description_xml(plant: _Plant, guid: str, sources: list[str]) -> str:
+    # here, not at the top: xml.sax.saxutils imports urllib.request (http, ssl, email),
+    # about 10 ms that every run resolving a cached FMU would pay
+    from xml.sax.saxutils import quoteattr
+
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         '<fmiModelDescription fmiVersion="2.0"'
