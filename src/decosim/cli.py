@@ -743,12 +743,37 @@ def _run_command(args: argparse.Namespace, argv: Sequence[str]) -> int:
         return _crash.report_internal_error(exc, argv)
 
 
+def _freeze_at_exit() -> None:
+    """At interpreter exit, ``gc.freeze()`` before the shutdown's garbage collections (once).
+
+    Python's shutdown runs full collections while it clears the modules; each
+    walks every object still alive (numpy, fmpy, pydantic's schemas, pyarrow:
+    ~50 000 objects), about 0.1 s in all on the 2-core test machine -- a third
+    of a short run. Frozen objects are skipped by those collections; every exit
+    handler still runs (before or after this one: freezing frees nothing), files
+    are closed by the commands themselves, and what is freed by reference counting
+    is freed as before. Only cyclic garbage left at exit is not collected, which
+    Python never promises to finalise anyway.
+    """
+    global _EXIT_FREEZE
+    if not _EXIT_FREEZE:
+        import atexit
+        import gc
+
+        atexit.register(gc.freeze)
+        _EXIT_FREEZE = True
+
+
+_EXIT_FREEZE = False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``decosim`` console script; returns the exit status.
 
     Usage errors, ``--help`` and ``--version`` end in argparse's ``SystemExit``
     (status 2 or 0), as for any command-line tool.
     """
+    _freeze_at_exit()
     argv = list(sys.argv[1:] if argv is None else argv)
     with _crash.sigterm_raises():
         try:
