@@ -69,6 +69,8 @@ from decosim.kinds._base import (
     Signal,
     Table,
     did_you_mean,
+    empty_dict,
+    empty_list,
 )
 
 __all__ = [
@@ -407,9 +409,9 @@ class CaseTable(Table):
     """``[[cases]]``."""
 
     name: SafeName
-    parameters: dict[ComponentName, ParamTable] = Field(default_factory=dict)
-    disable: list[ComponentName] = Field(default_factory=list)
-    faults: list[FaultTable] = Field(default_factory=list)
+    parameters: dict[ComponentName, ParamTable] = Field(default_factory=empty_dict)
+    disable: list[ComponentName] = Field(default_factory=empty_list)
+    faults: list[FaultTable] = Field(default_factory=empty_list)
 
 
 def _system_file_class(types: tuple[str, ...]) -> type[Table]:
@@ -421,11 +423,11 @@ def _system_file_class(types: tuple[str, ...]) -> type[Table]:
         name: SystemName | None = None
         simulation: SimulationTable
         components: _Components
-        connections: list[ConnectionTable] = Field(default_factory=list)
-        faults: list[FaultTable] = Field(default_factory=list)
-        cases: list[CaseTable] = Field(default_factory=list)
+        connections: list[ConnectionTable] = Field(default_factory=empty_list)
+        faults: list[FaultTable] = Field(default_factory=empty_list)
+        cases: list[CaseTable] = Field(default_factory=empty_list)
         record: RecordTable | None = None
-        meta: dict[str, Any] = Field(default_factory=dict)
+        meta: dict[str, Any] = Field(default_factory=empty_dict)
 
     SystemFile.__qualname__ = "SystemFile"
     return SystemFile

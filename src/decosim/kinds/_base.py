@@ -57,6 +57,8 @@ __all__ = [
     "VarNames",
     "check_gain_source",
     "did_you_mean",
+    "empty_dict",
+    "empty_list",
 ]
 
 
@@ -64,6 +66,22 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """``" (did you mean 'scale'?)"`` for the closest of ``choices``, else ``""``."""
     best = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
     return f" (did you mean {best[0]!r}?)" if best else ""
+
+
+def empty_dict() -> dict[Any, Any]:
+    """A new ``{}``: the ``default_factory`` of the tables' mapping fields.
+
+    The same as ``dict``, but a Python function: pydantic reads a default
+    factory's signature when it builds a model, and ``inspect.signature(dict)``
+    parses the C signature text with :mod:`tokenize`, whose first use compiles a
+    large regular expression (about 10 ms of every start-up).
+    """
+    return {}
+
+
+def empty_list() -> list[Any]:
+    """A new ``[]``: the ``default_factory`` of the tables' list fields (see :func:`empty_dict`)."""
+    return []
 
 
 class Table(BaseModel):

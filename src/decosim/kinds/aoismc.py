@@ -24,7 +24,7 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from decosim.kinds._base import BuildContext, Finite, Kind, NonNegative, Positive
+from decosim.kinds._base import BuildContext, Finite, Kind, NonNegative, Positive, empty_dict
 from decosim.kinds.sof_oismc import (
     Matrix,
     OutputIsmSpec,
@@ -61,7 +61,7 @@ class AoismcSpec(OutputIsmSpec):
     type: Literal["aoismc"]
     K: Matrix | None = None
     design: str | None = Field(default=None, min_length=1)
-    design_options: dict = Field(default_factory=dict)
+    design_options: dict = Field(default_factory=empty_dict)
     mu0_init: Finite = 0.0
     mu1_init: Finite = 0.0
     q0: NonNegative = 0.0

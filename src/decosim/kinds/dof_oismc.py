@@ -26,7 +26,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from decosim.errors import ConfigError
-from decosim.kinds._base import BuildContext, Kind, NonNegative, Table
+from decosim.kinds._base import BuildContext, Kind, NonNegative, Table, empty_dict
 from decosim.kinds.sof_oismc import (
     Matrix,
     OutputIsmSpec,
@@ -67,7 +67,7 @@ class DofOismcSpec(OutputIsmSpec):
     type: Literal["dof_oismc"]
     controller: ControllerTable | None = None
     design: str | None = Field(default=None, min_length=1)
-    design_options: dict[str, Any] = Field(default_factory=dict)
+    design_options: dict[str, Any] = Field(default_factory=empty_dict)
     mu: NonNegative = 0.0
 
     @model_validator(mode="after")

@@ -51,6 +51,7 @@ from decosim.kinds._base import (
     VarNames,
     check_gain_source,
     did_you_mean,
+    empty_dict,
 )
 
 __all__ = ["KIND", "IsmcSpec", "MuBounds", "build"]
@@ -170,10 +171,12 @@ class IsmcSpec(ComponentSpec):
     input: VarNames = ("u",)  # type: ignore[assignment]
     disturbance: VarNames = ()  # type: ignore[assignment]
     design: str | None = Field(default=None, min_length=1)
-    design_options: Annotated[dict[str, Any], AfterValidator(_finite_tree)] = Field(default_factory=dict)
+    design_options: Annotated[dict[str, Any], AfterValidator(_finite_tree)] = Field(
+        default_factory=empty_dict
+    )
     gains: list[Annotated[list[Finite], Field(min_length=1)]] | None = Field(default=None, min_length=1)
     gains_from: str | None = Field(default=None, min_length=1)
-    linearize_parameters: ParamTable = Field(default_factory=dict)
+    linearize_parameters: ParamTable = Field(default_factory=empty_dict)
     mu: Mu = 0.0
     beta: Beta = "auto"
     interconnections: Literal["unknown", "known"] = "unknown"

@@ -63,6 +63,7 @@ from decosim.kinds._base import (
     Table,
     VarNames,
     check_gain_source,
+    empty_dict,
 )
 
 __all__ = ["KIND", "OismcGains", "OismcSpec", "build"]
@@ -124,10 +125,10 @@ class OismcSpec(ComponentSpec):
     design: Literal["4-2", "4-4"] | None = None
     lam: Lambda = 1.86
     E: Matrix | None = Field(default=None, min_length=1)
-    design_options: dict[Literal["include_kN", "margin"], bool | Positive] = Field(default_factory=dict)
+    design_options: dict[Literal["include_kN", "margin"], bool | Positive] = Field(default_factory=empty_dict)
     gains: OismcGains | None = None
     gains_from: str | None = Field(default=None, min_length=1)
-    linearize_parameters: ParamTable = Field(default_factory=dict)
+    linearize_parameters: ParamTable = Field(default_factory=empty_dict)
     mu: NonNegative = 5.0
     beta: Positive = 0.2
     x0_hat: list[Finite] | None = Field(default=None, min_length=1)

@@ -36,6 +36,7 @@ from decosim.kinds._base import (
     ParamTable,
     Positive,
     VarNames,
+    empty_dict,
 )
 
 __all__ = ["KIND", "PmiObserverSpec", "build"]
@@ -71,7 +72,7 @@ class PmiObserverSpec(ComponentSpec):
     eta: Positive = 10.0
     r: Annotated[int, Field(ge=1, le=8)] = 2
     gains: list[Annotated[list[Finite], Field(min_length=1)]] | None = Field(default=None, min_length=1)
-    linearize_parameters: ParamTable = Field(default_factory=dict)
+    linearize_parameters: ParamTable = Field(default_factory=empty_dict)
     n_sub: Annotated[int, Field(ge=1, le=100)] = 1
 
     def cross_check(self, components: Mapping[str, ComponentSpec]) -> Iterable[tuple[str, str]]:

@@ -58,6 +58,7 @@ from decosim.kinds._base import (
     Positive,
     Table,
     VarNames,
+    empty_dict,
 )
 
 __all__ = [
@@ -121,7 +122,7 @@ class OutputIsmSpec(ComponentSpec):
     states: VarNames = ()  # type: ignore[assignment]
     input: VarNames = ("u",)  # type: ignore[assignment]
     model: ModelTable | None = None
-    linearize_parameters: ParamTable = Field(default_factory=dict)
+    linearize_parameters: ParamTable = Field(default_factory=empty_dict)
     sliding_c: Finite | None = None
     sliding_C: Matrix | None = None
     tau: Positive = 0.01
@@ -167,7 +168,7 @@ class SofOismcSpec(OutputIsmSpec):
     type: Literal["sof_oismc"]
     K: Matrix | None = None
     design: str | None = Field(default=None, min_length=1)
-    design_options: dict[str, Any] = Field(default_factory=dict)
+    design_options: dict[str, Any] = Field(default_factory=empty_dict)
     mu: NonNegative = 0.0
 
     @model_validator(mode="after")
