@@ -278,10 +278,13 @@ def _summary_table(system: Any, metrics: Any) -> str | None:
 
 # -- commands --------------------------------------------------------------------------
 def cmd_run(args: argparse.Namespace) -> int:
+    from decosim._gc import paused
     from decosim.errors import ConfigError
-    from decosim.experiment import run_system
 
-    system = _system(args.system, args.controllers)
+    with paused(freeze=True):  # start-up: imports and the schema (see decosim._gc)
+        from decosim.experiment import run_system
+
+        system = _system(args.system, args.controllers)
     if args.list_cases:
         for case in system.cases:
             summary = _case_summary(case)
@@ -786,7 +789,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _crash.EXIT_SIGTERM
         except Exception as exc:  # a bug in the parser itself (or a campaign plug-in)
             return _crash.report_internal_error(exc, argv)
-        return _run_command(args, argv)
+        from decosim._gc import thawed
+
+        with thawed():  # what the command's start-up froze goes back to the collector
+            return _run_command(args, argv)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from decosim._gc import paused_if_frozen
 from decosim.errors import (
     ConfigError,
     DecosimError,
@@ -328,7 +329,8 @@ def run_system(
         folder.claim(_header(system, selected), [c.name for c in selected], expected)
         fmu_log_file = _FmuLogFile(folder) if fmu_log else None
         try:
-            asm, master, end = _prepare(system, selected, folder, stop, every, assembly, fmu_log)
+            with paused_if_frozen():  # the `decosim` command's start-up goes on (see decosim._gc)
+                asm, master, end = _prepare(system, selected, folder, stop, every, assembly, fmu_log)
         except DecosimError:
             if fmu_log_file is not None:
                 fmu_log_file.close(remove=True)
