@@ -201,12 +201,12 @@ def _linearize(
     where: str,
 ) -> LinearModel:
     """:func:`linearize_fmu` without the cache."""
-    from decosim.fmu_unit import _FmuLog, load_slave
-    from decosim.fmus.inspect import read_fmu
+    from decosim.fmu_unit import _FmuLog, _read_once, load_slave
 
     path = Path(path)
     pre = f"{where}: " if where else ""
-    md = read_fmu(path, f"{where}: linearize" if where else "linearize")
+    # read_fmu, parsed once per file version: the units of the run have read it already
+    md = _read_once(path, f"{where}: linearize" if where else "linearize")
     by_name = {v.name: v for v in md.modelVariables}
     states = tuple(states) if states is not None else state_names(md)
     if not states:
