@@ -33,7 +33,6 @@ element, falling back to its ``declaredType``.
 from __future__ import annotations
 
 import contextlib
-import difflib
 import math
 import numbers
 import weakref
@@ -314,6 +313,8 @@ def check_parameters(model_description: Any, params: Mapping[str, object], where
         info = infos.get(name)
         if info is None:
             settable = [n for n, i in infos.items() if i.settable]
+            import difflib  # here: only a message needs it
+
             close = difflib.get_close_matches(name, settable, n=3, cutoff=0.6)
             if close:
                 hint = "did you mean " + " or ".join(repr(c) for c in close) + "?"

@@ -16,7 +16,6 @@ discriminated union of components.
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -64,6 +63,8 @@ __all__ = [
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """``" (did you mean 'scale'?)"`` for the closest of ``choices``, else ``""``."""
+    import difflib  # here: only a message needs it
+
     best = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
     return f" (did you mean {best[0]!r}?)" if best else ""
 
