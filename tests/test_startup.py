@@ -25,6 +25,7 @@ from decosim.kinds import _MODULES, KINDS, component_union
 #: Modules a run of FMUs and a record must not import (the controllers' kinds and what they need).
 NOT_IMPORTED = (
     "decosim.kinds.ismc",
+    "decosim.controllers",
     "decosim.kinds.oismc",
     "decosim.kinds.sof_oismc",
     "decosim.kinds.hinf",

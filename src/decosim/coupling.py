@@ -285,7 +285,8 @@ def linear_units(
     unmodelled : tuple of str
         Units treated as exogenous for want of a linear form (records are not listed).
     """
-    from decosim.controllers.ismc import IsmcController
+    import sys
+
     from decosim.fmu_unit import FmuUnit
     from decosim.records import RecordUnit
 
@@ -293,6 +294,9 @@ def linear_units(
         raise ConfigError(
             f"coupling: discretisation must be one of {_DISCRETISATIONS}, got {discretisation!r}"
         )
+    # an ISMC controller exists only if its module was imported: a plan of FMUs and
+    # records does not import the controllers (isinstance(u, ()) is False)
+    IsmcController = getattr(sys.modules.get("decosim.controllers.ismc"), "IsmcController", ())
     cache = {} if cache is None else cache
     out: dict[str, LinearUnit] = {}
     unmodelled = []
