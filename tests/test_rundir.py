@@ -19,10 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 import decosim
+from decosim import rundir
 from decosim.building import building_system
 from decosim.cli import main
 from decosim.errors import ConfigError, OutputError
@@ -95,6 +97,37 @@ def test_float32_precision_keeps_time_in_float64(tmp_path) -> None:
     assert rel.max() < 2**-23  # float32 rounding, no worse
     with pytest.raises(ConfigError, match="precision"):
         ParquetRecorder(path, precision="float16")
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_case_file_is_the_one_pyarrow_parquet_writes(tmp_path, precision) -> None:
+    """The recorder's writer (pyarrow.parquet not imported) writes pyarrow.parquet.ParquetWriter's file."""
+    block = np.random.default_rng(3).normal(size=(4000, 2))
+    path = tmp_path / "c.parquet"
+    rec = ParquetRecorder(path, precision=precision, row_group_bytes=1)  # a row group per 1024 rows
+    rec.begin("a case", ["u.x", "u.v"], 0.5, 0.01, len(block))
+    groups = [(0, 1100), (1100, 2200), (2200, 3300), (3300, 4000)]  # each write fills a row group
+    for r0, r1 in groups:
+        rec.write(block[r0:r1])
+    rec.end(True)
+    assert rec.row_groups == len(groups)
+    ref = tmp_path / "ref.parquet"
+    writer = pq.ParquetWriter(
+        ref,
+        rec._schema,
+        compression="zstd",
+        compression_level=5,
+        use_dictionary=["case"],
+        use_byte_stream_split=["time", "u.x", "u.v"],
+    )
+    labels = pa.array(["a case"])
+    for r0, r1 in groups:
+        values, n = block[r0:r1].astype(precision), r1 - r0
+        cols = [pa.array(0.5 + np.arange(r0, r1) * 0.01), pa.array(values[:, 0]), pa.array(values[:, 1])]
+        cols.append(pa.DictionaryArray.from_arrays(pa.array(np.zeros(n, dtype=np.int32)), labels))
+        writer.write_table(pa.Table.from_arrays(cols, schema=rec._schema), row_group_size=n)
+    writer.close()
+    assert path.read_bytes() == ref.read_bytes()
 
 
 def test_a_failed_write_is_an_output_error_naming_the_file(tmp_path, monkeypatch) -> None:
@@ -329,14 +362,14 @@ def test_a_dependency_changing_directory_cannot_move_the_results(tmp_path, monke
 def test_disk_full_while_a_case_is_written_fails_the_run_and_keeps_earlier_cases(
     tmp_path, monkeypatch, floor_fmu
 ) -> None:
-    real = pq.ParquetWriter.write_table
+    real = rundir._ParquetFile.write_table  # the case files' writer
 
     def write_table(self, table, *a, **k):
         if "passive" in str(self.where):
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(self, table, *a, **k)
 
-    monkeypatch.setattr(pq.ParquetWriter, "write_table", write_table)
+    monkeypatch.setattr(rundir._ParquetFile, "write_table", write_table)
     out = tmp_path / "full"
     with pytest.raises(OutputError, match=r"01-passive\.parquet.*No space left"):
         run_system(parse_system(_small()), out, figures=False, progress=False)

@@ -37,6 +37,8 @@ NOT_IMPORTED = (
     "pymoca",
     "matplotlib",
     "xml.sax.saxutils",  # the FMU build's XML writer: only a build needs it
+    "pyarrow.parquet",  # the case files' writer is pyarrow._parquet's (decosim.rundir._ParquetFile)
+    "pyarrow.fs",
 )
 
 

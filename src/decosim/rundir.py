@@ -329,6 +329,60 @@ def _arrow(column: np.ndarray) -> Any:
     return pa.Array.from_buffers(kind, len(col), [None, pa.py_buffer(col)])
 
 
+#: ``pyarrow.parquet.ParquetWriter``'s defaults, given to the writer it wraps (see :class:`_ParquetFile`).
+_PARQUET_DEFAULTS = {
+    "version": "2.6",
+    "write_statistics": True,
+    "use_deprecated_int96_timestamps": False,
+    "writer_engine_version": "V2",
+    "data_page_version": "1.0",
+}
+
+
+class _ParquetFile:
+    """``pyarrow.parquet.ParquetWriter(path, schema, **options)`` on a local file, without pyarrow.parquet.
+
+    ``import pyarrow.parquet`` also imports ``pyarrow.fs`` (the S3, GCS, HDFS and
+    Azure file systems, and ssl): about 16 ms of every ``decosim run``, for a
+    writer that only ever writes a local file. The C++ writer that
+    ``ParquetWriter`` wraps (``pyarrow._parquet.ParquetWriter``) is used with the
+    wrapper's defaults given explicitly, so the file is the same byte for byte
+    (tests/test_rundir.py compares them); a pyarrow without it gets the wrapper.
+    """
+
+    def __init__(self, path: Path, schema: Any, **options: Any) -> None:
+        self.where = str(path)
+        self.schema = schema
+        try:
+            from pyarrow._parquet import ParquetWriter
+        except ImportError:  # pragma: no cover - every pyarrow since 0.x has it
+            import pyarrow.parquet as pq
+
+            self._writer = pq.ParquetWriter(self.where, schema, **options)
+        else:
+            self._writer = ParquetWriter(self.where, schema, **_PARQUET_DEFAULTS, **options)
+        self.is_open = True
+
+    def __del__(self) -> None:  # as pyarrow.parquet.ParquetWriter: a dropped writer ends its file
+        if getattr(self, "is_open", False):
+            self.close()
+
+    def write_table(self, table: Any, row_group_size: int | None = None) -> None:
+        """Append ``table`` (of this file's schema) as row groups of at most ``row_group_size`` rows."""
+        if not table.schema.equals(self.schema, check_metadata=False):  # pyarrow.parquet's check
+            raise ValueError(
+                "Table schema does not match schema used to create file: \n"
+                f"table:\n{table.schema!s} vs. \nfile:\n{self.schema!s}"
+            )
+        self._writer.write_table(table, row_group_size=row_group_size)
+
+    def close(self) -> None:
+        """Write the footer and close the file (once: a second call does nothing)."""
+        if self.is_open:
+            self._writer.close()
+            self.is_open = False
+
+
 class ParquetRecorder:
     """A :class:`~decosim.recording.Recorder` that streams one case into a parquet file.
 
@@ -386,7 +440,6 @@ class ParquetRecorder:
 
     def begin(self, case: str, names: Sequence[str], t0: float, dt: float, n_rows: int) -> None:
         import pyarrow as pa
-        import pyarrow.parquet as pq
 
         self.case, self.names, self.t0, self.dt = case, tuple(names), float(t0), float(dt)
         ftype = pa.float32() if self.precision == "float32" else pa.float64()
@@ -397,7 +450,7 @@ class ParquetRecorder:
         width = (4 if self.precision == "float32" else 8) * max(1, len(self.names)) + 8
         self._group_rows = int(min(max(1024, self.row_group_bytes // width), 1 << 17))
         try:
-            self._writer = pq.ParquetWriter(
+            self._writer = _ParquetFile(
                 self.tmp,
                 self._schema,
                 compression="zstd",
