@@ -439,6 +439,11 @@ class ParquetRecorder:
         return self.error
 
     def begin(self, case: str, names: Sequence[str], t0: float, dt: float, n_rows: int) -> None:
+        if "pyarrow" not in sys.modules:  # its first import: part of a `decosim` command's start-up
+            from decosim._gc import paused_if_frozen
+
+            with paused_if_frozen():
+                import pyarrow  # noqa: F401
         import pyarrow as pa
 
         self.case, self.names, self.t0, self.dt = case, tuple(names), float(t0), float(dt)
