@@ -16,7 +16,6 @@ discriminated union of components.
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -57,19 +56,41 @@ __all__ = [
     "VarNames",
     "check_gain_source",
     "did_you_mean",
+    "empty_dict",
+    "empty_list",
 ]
 
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """``" (did you mean 'scale'?)"`` for the closest of ``choices``, else ``""``."""
+    import difflib  # here: only a message needs it
+
     best = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
     return f" (did you mean {best[0]!r}?)" if best else ""
+
+
+def empty_dict() -> dict[Any, Any]:
+    """A new ``{}``: the ``default_factory`` of the tables' mapping fields.
+
+    The same as ``dict``, but a Python function: pydantic reads a default
+    factory's signature when it builds a model, and ``inspect.signature(dict)``
+    parses the C signature text with :mod:`tokenize`, whose first use compiles a
+    large regular expression (about 10 ms of every start-up).
+    """
+    return {}
+
+
+def empty_list() -> list[Any]:
+    """A new ``[]``: the ``default_factory`` of the tables' list fields (see :func:`empty_dict`)."""
+    return []
 
 
 class Table(BaseModel):
     """A table of a system file: frozen, strict, finite numbers, no unknown keys."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+    # defer_build: a model's validator is built when it is first used (for a system file:
+    # once, inside the file's model), not when its class is created at import
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False, defer_build=True)
 
     @model_validator(mode="before")
     @classmethod
