@@ -347,7 +347,8 @@ class _ParquetFile:
     writer that only ever writes a local file. The C++ writer that
     ``ParquetWriter`` wraps (``pyarrow._parquet.ParquetWriter``) is used with the
     wrapper's defaults given explicitly, so the file is the same byte for byte
-    (tests/test_rundir.py compares them); a pyarrow without it gets the wrapper.
+    (tests/test_rundir.py compares them); a pyarrow without it, or whose private
+    writer takes other arguments, gets the wrapper.
     """
 
     def __init__(self, path: Path, schema: Any, **options: Any) -> None:
@@ -355,12 +356,12 @@ class _ParquetFile:
         self.schema = schema
         try:
             from pyarrow._parquet import ParquetWriter
-        except ImportError:  # pragma: no cover - every pyarrow since 0.x has it
+
+            self._writer = ParquetWriter(self.where, schema, **_PARQUET_DEFAULTS, **options)
+        except (ImportError, TypeError):  # pragma: no cover - a pyarrow whose private writer differs
             import pyarrow.parquet as pq
 
             self._writer = pq.ParquetWriter(self.where, schema, **options)
-        else:
-            self._writer = ParquetWriter(self.where, schema, **_PARQUET_DEFAULTS, **options)
         self.is_open = True
 
     def __del__(self) -> None:  # as pyarrow.parquet.ParquetWriter: a dropped writer ends its file
