@@ -28,7 +28,6 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import os
-import platform
 import signal
 import sys
 import tempfile
@@ -83,6 +82,8 @@ def one_line(text: object, limit: int = 500) -> str:
 
 
 def _report_text(exc: BaseException, argv: Sequence[str] | None) -> str:
+    import platform  # only when a report is written
+
     try:
         from decosim import __version__ as version
     except Exception:  # pragma: no cover - a broken install still gets its report

@@ -61,7 +61,6 @@ import math
 import os
 import re
 import shutil
-import socket
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -300,11 +299,22 @@ def _pid_alive(pid: int, start: int | None = None) -> bool:
     return True
 
 
+def _hostname() -> str:
+    """This host's name: ``os.uname().nodename`` (what ``socket.gethostname()`` returns on POSIX,
+    without importing socket at every start), ``socket.gethostname()`` elsewhere."""
+    uname = getattr(os, "uname", None)
+    if uname is not None:
+        return uname().nodename
+    import socket  # pragma: no cover - Windows
+
+    return socket.gethostname()  # pragma: no cover
+
+
 def _stale(info: Mapping[str, Any]) -> bool:
     """``running`` for a process of this host that no longer exists."""
     if info.get("status") != "running":
         return False
-    if info.get("hostname") != socket.gethostname():
+    if info.get("hostname") != _hostname():
         return False
     pid = info.get("pid")
     if not isinstance(pid, int):
@@ -668,7 +678,7 @@ class RunFolderWriter:
             **header,
             "pid": os.getpid(),
             "pid_start": _proc_start(os.getpid()),
-            "hostname": socket.gethostname(),
+            "hostname": _hostname(),
             "command": list(sys.argv),
             "cwd": os.getcwd(),
             "started": _now(),
