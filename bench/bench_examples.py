@@ -23,14 +23,17 @@ The rate is closed-loop subsystem-steps per second: (plant FMUs in the case) x
 includes the FMUs' re-initialisation; LMI designs and FMU loading are done
 before timing. The runs alternate (bare, Python, native) so a change of the
 machine's load hits all three alike; the load average is printed before and
-after. Ratios are against the bare loop of the same run; rows below the
-targets of issue 7 (native >= 10x, Python >= 0.5x) are flagged. The last column
+after. Ratios are against the bare loop of the same run: ``x bare`` is the
+best bare time over the best engine time (rows below the targets of issue 7,
+native >= 10x and Python >= 0.5x, are flagged), ``paired`` the median over the
+repetitions of the two times of the same repetition (steadier on a machine
+whose speed drifts between repetitions). The last column
 is the largest difference between the engines' recorded values (they must
 agree to 1e-12).
 
 Usage::
 
-    python bench/bench_examples.py --stop 2 --repeat 3
+    python bench/bench_examples.py --stop 2 --repeat 7
     python bench/bench_examples.py --examples building-elcentro --stop 5
 """
 
@@ -182,13 +185,15 @@ def bench_example(
     plan = masters[engines[0]].plan(system.stop, case, system.faults, every=every)
     bare = BareLoop(plan)
     best = {"bare": np.inf, **dict.fromkeys(engines, np.inf)}
+    paired: dict[str, list[float]] = {e: [] for e in engines}  # bare / engine within one repetition
     why: dict[str, str] = {}
     results: dict[str, Any] = {}
     try:
         for rep in range(repeat):
             t0 = clock()
             bare.run(first=rep == 0)
-            best["bare"] = min(best["bare"], clock() - t0)
+            t_bare = clock() - t0
+            best["bare"] = min(best["bare"], t_bare)
             for e in engines:
                 if e in why:
                     continue
@@ -200,7 +205,9 @@ def bench_example(
                         raise
                     why[e] = str(exc).split(": ", 1)[-1]
                     continue
-                best[e] = min(best[e], clock() - t0)
+                t_e = clock() - t0
+                best[e] = min(best[e], t_e)
+                paired[e].append(t_bare / t_e)
     finally:
         bare.close()
         for u in asm.units:
@@ -212,6 +219,7 @@ def bench_example(
     for e in engines:
         row[e] = None if e in why else steps / best[e]
         row[f"{e}_ratio"] = None if e in why else best["bare"] / best[e]
+        row[f"{e}_paired"] = None if e in why else float(np.median(paired[e]))
         row[f"{e}_why"] = why.get(e, "")
     if "python" in results and "native" in results:
         a, b = results["python"].values, results["native"].values
@@ -223,7 +231,7 @@ def bench_example(
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--stop", type=float, default=2.0, help="simulated time per run [s] (default 2)")
-    p.add_argument("--repeat", type=int, default=3, help="runs per variant, best kept (default 3)")
+    p.add_argument("--repeat", type=int, default=7, help="runs per variant, best kept (default 7)")
     p.add_argument("--examples", default="", help="comma-separated example names (default: all)")
     p.add_argument("--engine", choices=("python", "native", "both"), default="both")
     p.add_argument(
@@ -250,24 +258,27 @@ def main(argv: list[str] | None = None) -> None:
     )
     head = f"{'example':28s} {'case':22s} {'n':>2s} {'bare fmpy':>10s}"
     for e in engines:
-        head += f" {e:>10s} {'x bare':>7s}"
+        head += f" {e:>10s} {'x bare':>7s} {'paired':>6s}"
     print(head + ("  max|python-native|" if len(engines) == 2 else ""))
     below = []
     for r in rows:
         line = f"{r['example']:28s} {r['case'][:22]:22s} {r['subsystems']:2d} {r['bare']:10.0f}"
         for e in engines:
             if r[e] is None:
-                line += f" {'n/a':>10s} {'':>7s}"
+                line += f" {'n/a':>10s} {'':>7s} {'':>6s}"
                 below.append(f"{r['example']}: {e} engine does not run it ({r[f'{e}_why']})")
                 continue
             flag = "!" if r[f"{e}_ratio"] < TARGETS[e] else " "
-            line += f" {r[e]:10.0f} {r[f'{e}_ratio']:6.2f}{flag}"
+            line += f" {r[e]:10.0f} {r[f'{e}_ratio']:6.2f}{flag} {r[f'{e}_paired']:6.2f}"
             if flag == "!":
                 below.append(f"{r['example']}: {e} {r[f'{e}_ratio']:.2f}x < {TARGETS[e]:g}x")
         if "diff" in r:
             line += f"  {r['diff']:.1e}"
         print(line)
-    print("targets: native >= 10x, Python >= 0.5x the bare loop (! = below)")
+    print(
+        "targets: native >= 10x, Python >= 0.5x the bare loop (! = below); x bare = best bare / best engine, "
+        "paired = median over the repetitions of bare / engine within the same repetition"
+    )
     for b in below:
         print(f"  BELOW TARGET: {b}")
 
