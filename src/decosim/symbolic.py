@@ -490,30 +490,33 @@ class CompiledLaw:
 
 
 def compile_law(law: SymbolicLaw, directory: Any, prefix: str | None = None) -> CompiledLaw:
-    """Generate, compile (``gcc -O2 -fPIC -ffp-contract=off``) and load a law's C.
+    """Generate, compile and load a law's C (into ``directory``, uncached).
+
+    The compiler and flags are the native engine's
+    (:func:`decosim.engine.native.compile_c`: ``$CC``, default gcc,
+    ``-O2 -shared -fPIC -std=c99 -ffp-contract=off``), so the library is the one
+    the kernel would call; the engine's own copy lives in its cache
+    (:func:`decosim.engine.native.law_library`).
 
     Raises
     ------
     ConfigError
-        If ``gcc`` is missing or the compilation fails (the compiler's message).
+        If the compiler cannot be run or fails (the compiler's message).
     """
-    import shutil
-    import subprocess
     from pathlib import Path
 
+    from decosim.engine.native import compile_c
+
     prefix = law.name if prefix is None else prefix
-    gcc = shutil.which("gcc") or shutil.which("cc")
-    if gcc is None:
-        raise ConfigError("compile_law: no C compiler (gcc/cc) on PATH")
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     src = d / f"{prefix}.c"
     src.write_text(law.c_source(prefix))
     so = d / f"{prefix}.so"
-    cmd = [gcc, "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-o", str(so), str(src), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise ConfigError(f"compile_law: {' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
+    try:
+        compile_c(src, so)
+    except RuntimeError as exc:
+        raise ConfigError(f"compile_law: {exc}") from exc
     return CompiledLaw(so, law, prefix)
 
 

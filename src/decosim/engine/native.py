@@ -69,7 +69,7 @@ from decosim.master import (
 from decosim.recording import Recorder
 from decosim.system import FaultSpec
 
-__all__ = ["LawLibrary", "kernel_path", "law_library", "run", "unsupported"]
+__all__ = ["LawLibrary", "compile_c", "kernel_path", "law_library", "run", "unsupported"]
 
 Descriptor = NativeFmu | NativeTable | NativeLaw
 
@@ -246,21 +246,34 @@ def _compile_cached(stem: str, source: Path, digest: Any, extra: Sequence[str] =
         fd, tmp = tempfile.mkstemp(prefix=f".{stem}-", suffix=".so.part", dir=cache)
         os.close(fd)
         try:
-            cmd = [*shlex.split(cc), *_CFLAGS, *extra, str(source), "-o", tmp, "-lm"]
-            try:
-                proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-            except OSError as exc:
-                raise RuntimeError(f"cannot run the C compiler {cc!r}: {exc}") from exc
-            if proc.returncode != 0:
-                tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-20:])
-                raise RuntimeError(
-                    f"the C compiler {cc!r} failed on {source} (exit {proc.returncode}):\n{tail}"
-                )
+            compile_c(source, tmp, extra)
             os.replace(tmp, target)
         finally:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
     return target
+
+
+def compile_c(source: Path | str, output: Path | str, extra: Sequence[str] = ()) -> None:
+    """Compile the C file ``source`` into the shared object ``output``, as the engine's own C is.
+
+    ``$CC`` (default ``gcc``) with ``-O2 -shared -fPIC -std=c99 -ffp-contract=off``
+    (no fused multiply-add, so generated C computes what its Python definition does).
+
+    Raises
+    ------
+    RuntimeError
+        If the compiler cannot be run or fails (with the tail of its output).
+    """
+    cc = os.environ.get("CC", "gcc")
+    cmd = [*shlex.split(cc), *_CFLAGS, *extra, str(source), "-o", str(output), "-lm"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except OSError as exc:
+        raise RuntimeError(f"cannot run the C compiler {cc!r}: {exc}") from exc
+    if proc.returncode != 0:
+        tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-20:])
+        raise RuntimeError(f"the C compiler {cc!r} failed on {source} (exit {proc.returncode}):\n{tail}")
 
 
 # --------------------------------------------------------------------------- kernel
