@@ -3,54 +3,24 @@
 from __future__ import annotations
 
 import math
-from typing import ClassVar
 
 import numpy as np
 import pytest
 
+from _units import Echo as Sink
+from _units import Ramp as _Ramp
 from decosim.errors import ConfigError
 from decosim.faults import make_manipulator
 from decosim.master import Master
 from decosim.system import CaseSpec, ConnectionSpec, FaultSpec
-from decosim.units import PythonUnit
 
 H = 0.1
 
 
-class Ramp(PythonUnit):
-    """``y(t_k) = 10 + k`` (a state advanced by one per step)."""
+class Ramp(_Ramp):
+    """``y(t_k) = 10 + k``."""
 
-    inputs = ()
-    outputs = ("y",)
-    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ()}
-
-    def initialize(self, t0: float, t_stop: float) -> None:
-        super().initialize(t0, t_stop)
-        self.s = 10.0
-
-    def output(self, t: float, u: np.ndarray) -> np.ndarray:
-        return np.array([self.s])
-
-    def update(self, t: float, h: float, u: np.ndarray) -> None:
-        self.s += 1.0
-
-
-class Sink(PythonUnit):
-    """Direct feedthrough ``y = u``; logs the input each step is taken with."""
-
-    inputs = ("u",)
-    outputs = ("y",)
-    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ("u",)}
-
-    def initialize(self, t0: float, t_stop: float) -> None:
-        super().initialize(t0, t_stop)
-        self.used: list[float] = []
-
-    def output(self, t: float, u: np.ndarray) -> np.ndarray:
-        return np.array([u[0]])
-
-    def update(self, t: float, h: float, u: np.ndarray) -> None:
-        self.used.append(float(u[0]))
+    start = 10.0
 
 
 # -- the manipulators alone --------------------------------------------------------

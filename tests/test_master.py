@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 
 import decosim
+from _units import Echo
 from decosim.building import building_system
 from decosim.errors import ConfigError, SimulationError
 from decosim.experiment import run_system
@@ -68,24 +69,6 @@ class Delay(PythonUnit):
 
     def update(self, t: float, h: float, u: np.ndarray) -> None:
         self.s = float(u[0])
-
-
-class Echo(PythonUnit):
-    """Direct feedthrough ``y = u``; logs the input each step is taken with."""
-
-    inputs = ("u",)
-    outputs = ("y",)
-    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ("u",)}
-
-    def initialize(self, t0: float, t_stop: float) -> None:
-        super().initialize(t0, t_stop)
-        self.used: list[float] = []
-
-    def output(self, t: float, u: np.ndarray) -> np.ndarray:
-        return np.array([u[0]])
-
-    def update(self, t: float, h: float, u: np.ndarray) -> None:
-        self.used.append(float(u[0]))
 
 
 class FailsAt(Counter):

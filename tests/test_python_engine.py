@@ -14,6 +14,7 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
+from _units import Ramp
 from decosim.assembly import assemble
 from decosim.building import building_system
 from decosim.errors import DivergenceError
@@ -21,24 +22,6 @@ from decosim.fmu_unit import FmuUnit
 from decosim.master import Master
 from decosim.system import CaseSpec, ConnectionSpec, parse_system
 from decosim.units import PythonUnit
-
-
-class Ramp(PythonUnit):
-    """``y = k`` at the k-th communication point (a sampled source)."""
-
-    inputs = ()
-    outputs = ("y",)
-    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ()}
-
-    def initialize(self, t0: float, t_stop: float) -> None:
-        super().initialize(t0, t_stop)
-        self.k = 0.0
-
-    def output(self, t: float, u: np.ndarray) -> np.ndarray:
-        return np.array([self.k])
-
-    def update(self, t: float, h: float, u: np.ndarray) -> None:
-        self.k += 1.0
 
 
 class Accumulates(PythonUnit):
