@@ -344,3 +344,29 @@ def test_memory_recorder_result_is_the_rows() -> None:
     assert res is not None and res.completed
     np.testing.assert_array_equal(res["src.y"], [1, 2, 3, 4, 5])
     assert mr.result().values.shape == (0, 0)
+
+
+def test_a_case_is_planned_once_and_again_when_it_changes(floor_fmu) -> None:
+    rec = Record(np.array([0.0, 10.0]), np.array([0.0, 5.0]), "ramp")
+    units, conns = _one_floor(floor_fmu, rec)
+    try:
+        m = Master(units, conns, 1e-3, engine="native")
+        case = CaseSpec("c", parameters={"floor1": {"k": 1.5e6}})
+        fault = FaultSpec("floor1.ag", "step", start=0.1, K=0.5)
+        m.check_case(0.2, case, [fault])
+        first = m.plan(0.2, case, [fault])
+        assert m.plan(0.2, dataclasses.replace(case), (fault,)) is first  # equal arguments: the same plan
+        res = m.run(0.2, case, [fault])
+        assert m.plan(0.2, case, [fault]) is first  # the run used it too
+        assert m.plan(0.3, case, [fault]) is not first  # another stop
+        assert m.plan(0.2, case, []) is not first  # other faults
+        case.parameters["floor1"]["k"] = 1.0e6  # changed in place after planning
+        changed = m.plan(0.2, case, [fault])
+        assert changed is not first and changed.parameters["floor1"]["k"] == 1.0e6
+        assert first.parameters["floor1"]["k"] == 1.5e6
+        # the changed stiffness really reaches the FMU: another response from the same input
+        res2 = m.run(0.2, case, [fault])
+        assert not np.array_equal(res["floor1.x"], res2["floor1.x"])
+    finally:
+        for u in units:
+            u.terminate()
