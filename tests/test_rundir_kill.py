@@ -32,7 +32,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from decosim.building import building_system, building_toml
-from decosim.rundir import open_run
+from decosim.rundir import case_file_name, open_run
 
 pytestmark = pytest.mark.slow
 
@@ -141,13 +141,26 @@ def _check_readable(out: Path, killed: bool) -> None:
             raise AssertionError(f"unexpected file {p}")
 
 
-def _check_consistent(out: Path, reference: dict, interrupted_mid_case: bool) -> dict[str, str]:
+def _check_consistent(
+    out: Path, reference: dict, interrupted_mid_case: bool, killed: bool = False
+) -> dict[str, str]:
     run = open_run(out)
     assert run.status == "interrupted", run.info
     statuses = {c.name: c.status for c in run.cases.values()}
     assert list(statuses) == CASES
     listed = {c.file.name for c in run.cases.values() if c.file is not None}
     present = {p.name for p in (out / "cases").glob("*.parquet") if not p.name.startswith(".")}
+    unlisted = present - listed
+    if unlisted and killed:
+        # the one window a SIGKILL can hit: a case file is renamed into place, complete,
+        # and the process dies before run.json says so; the case reads as interrupted
+        # with no rows and the file is complete (never the other way round)
+        (name,) = unlisted
+        (case,) = [c for c in run.cases.values() if c.status == "interrupted"]
+        assert name == case_file_name(case.index, case.name) and case.file is None and case.rows == 0
+        whole = pd.read_parquet(out / "cases" / name).drop(columns="case")  # read_case drops it too
+        pd.testing.assert_frame_equal(whole, reference[case.name])
+        present = listed
     assert listed == present  # run.json names exactly the case files present
     seen_unfinished = False
     for c in run.cases.values():
@@ -193,7 +206,7 @@ def test_kill(sig, moment, cond, delay, partial, system_file, reference, tmp_pat
     out = tmp_path / "run"
     ctx = multiprocessing.get_context("fork")
     argv = ["run", str(system_file), "--out", str(out), "--no-progress"]
-    if partial:  # a native case lasts ~30 ms on a quiet machine: the signal could land between cases
+    if moment.startswith("mid-case"):  # a native case lasts ~30 ms: the signal could land between cases
         argv += ["--engine", "python"]
     proc = ctx.Process(target=_child, args=(argv,))
     proc.start()
@@ -211,7 +224,7 @@ def test_kill(sig, moment, cond, delay, partial, system_file, reference, tmp_pat
     expected = {signal.SIGKILL: -9, signal.SIGTERM: 143, signal.SIGINT: 130}[sig]
     assert proc.exitcode == expected, (moment, proc.exitcode, seen.get("phase"))
     _check_readable(out, killed=sig == signal.SIGKILL)
-    statuses = _check_consistent(out, reference, interrupted_mid_case=partial)
+    statuses = _check_consistent(out, reference, interrupted_mid_case=partial, killed=sig == signal.SIGKILL)
     if moment.startswith("between"):  # the cases before the moment are complete
         k = int(moment.split()[2])
         assert all(statuses[c] == "completed" for c in CASES[:k])
@@ -228,8 +241,10 @@ def test_sigkill_of_a_fresh_decosim_process_mid_case(system_file, reference, tmp
 
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    # the Python engine: a case of about a second, so the kill lands inside case 4
+    argv = ["run", str(system_file), "--out", str(out), "--no-progress", "--engine", "python"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "decosim.cli", "run", str(system_file), "--out", str(out), "--no-progress"],
+        [sys.executable, "-m", "decosim.cli", *argv],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=env,
@@ -244,7 +259,7 @@ def test_sigkill_of_a_fresh_decosim_process_mid_case(system_file, reference, tmp
             proc.kill()
             proc.wait()
     _check_readable(out, killed=True)
-    statuses = _check_consistent(out, reference, interrupted_mid_case=False)
+    statuses = _check_consistent(out, reference, interrupted_mid_case=False, killed=True)
     assert [statuses[c] for c in CASES[:3]] == ["completed"] * 3
     assert statuses[CASES[3]] == "interrupted"
     assert main(["status", str(out)]) == 1
