@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 import decosim
-from _units import Echo
+from _units import Echo, Ramp
 from decosim.building import building_system
 from decosim.errors import ConfigError, SimulationError
 from decosim.experiment import run_system
@@ -24,27 +24,21 @@ from decosim.system import CaseSpec, ConnectionSpec, parse_system
 from decosim.units import PythonUnit
 
 
-class Counter(PythonUnit):
+class Counter(Ramp):
     """Output ``y = k + 1`` on the k-th communication point (a state, +1 per step).
 
     Logs the times it is stepped at.
     """
 
-    inputs = ()
-    outputs = ("y",)
-    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ()}
+    start = 1.0
 
     def initialize(self, t0: float, t_stop: float) -> None:
         super().initialize(t0, t_stop)
-        self.s = 1.0
         self.times: list[float] = []
-
-    def output(self, t: float, u: np.ndarray) -> np.ndarray:
-        return np.array([self.s])
 
     def update(self, t: float, h: float, u: np.ndarray) -> None:
         self.times.append(t)
-        self.s += 1.0
+        super().update(t, h, u)
 
 
 class Delay(PythonUnit):

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import tracemalloc
-from typing import ClassVar
 
 import numpy as np
 import pytest
 
+from _units import Echo, Ramp
 from decosim.assembly import assemble
 from decosim.building import building_system
 from decosim.controllers.ismc import IsmcController, IsmcParameters
@@ -23,41 +23,19 @@ from decosim.master import BLOCK_ROWS_MAX, BLOCK_ROWS_MIN, Master, RunPlan, bloc
 from decosim.recording import MemoryRecorder
 from decosim.records import Record, RecordUnit
 from decosim.system import CaseSpec, ConnectionSpec, FaultSpec, parse_system
-from decosim.units import PythonUnit
 
 ENGINES = ["python", "native"]
 
 
-class Counter(PythonUnit):
-    """``y = k + 1`` at the k-th communication point; fails loudly if initialised when told."""
+class Counter(Ramp):
+    """``y = k + 1`` at the k-th communication point; counts its initialisations (``initialised``)."""
 
-    inputs = ()
-    outputs = ("y",)
-    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ()}
+    start = 1.0
     initialised = 0
 
     def initialize(self, t0: float, t_stop: float) -> None:
         super().initialize(t0, t_stop)
         type(self).initialised += 1
-        self.s = 1.0
-
-    def output(self, t: float, u: np.ndarray) -> np.ndarray:
-        return np.array([self.s])
-
-    def update(self, t: float, h: float, u: np.ndarray) -> None:
-        self.s += 1.0
-
-
-class Echo(PythonUnit):
-    inputs = ("u",)
-    outputs = ("y",)
-    feedthrough: ClassVar[dict[str, tuple[str, ...]]] = {"y": ("u",)}
-
-    def output(self, t: float, u: np.ndarray) -> np.ndarray:
-        return np.array([u[0]])
-
-    def update(self, t: float, h: float, u: np.ndarray) -> None:
-        pass
 
 
 class Blows(Counter):
