@@ -58,8 +58,8 @@ What is linearised
   them); outputs depend only on the inputs the FMU declares as direct
   feedthrough (the rest of ``D`` is zero, consistently with the graph).
 - Records are exogenous: no deviation.
-- ISMC controllers: their linear part ``u = k [x; w]`` (the LMI state feedback,
-  also ``u_lin``). The switching term ``u_ism`` is a bounded input
+- ISMC controllers declare their linear part (``IsmcController.linear_model``):
+  ``u = k [x; w]`` (the LMI state feedback, also ``u_lin``). The switching term ``u_ism`` is a bounded input
   (``|u_ism| <= mu``) acting like a disturbance and is left out, as is the
   integral inside ``sigma`` (not fed back except through ``u_ism``).
 - Units with neither an FMU nor a declared linear model, and FMUs that
@@ -250,19 +250,6 @@ def _fmu_linear(up: UnitPlan, params: Mapping[str, Any], discretisation: str, ca
     return LinearUnit(up.name, "dynamic", lm.A, B, lm.C, D, discretisation, max_step)
 
 
-def _ismc_linear(up: UnitPlan) -> LinearUnit:
-    u: Any = up.unit
-    k = np.asarray(u.params.k, float)  # m x len(inputs)
-    m = k.shape[0]
-    cols = [u.inputs.index(b) for b in up.bound]
-    D = np.zeros((len(u.outputs), len(cols)))
-    D[0:m] = k[:, cols]  # u
-    D[2 * m : 3 * m] = k[:, cols]  # u_lin
-    return LinearUnit(
-        up.name, "static", np.zeros((0, 0)), np.zeros((0, len(cols))), np.zeros((len(u.outputs), 0)), D
-    )
-
-
 def _declared_linear(up: UnitPlan) -> LinearUnit:
     lm = up.unit.linear_model()  # type: ignore[attr-defined]
     cols = [list(lm.inputs).index(b) for b in up.bound]
@@ -285,8 +272,6 @@ def linear_units(
     unmodelled : tuple of str
         Units treated as exogenous for want of a linear form (records are not listed).
     """
-    import sys
-
     from decosim.fmu_unit import FmuUnit
     from decosim.records import RecordUnit
 
@@ -294,9 +279,6 @@ def linear_units(
         raise ConfigError(
             f"coupling: discretisation must be one of {_DISCRETISATIONS}, got {discretisation!r}"
         )
-    # an ISMC controller exists only if its module was imported: a plan of FMUs and
-    # records does not import the controllers (isinstance(u, ()) is False)
-    IsmcController = getattr(sys.modules.get("decosim.controllers.ismc"), "IsmcController", ())
     cache = {} if cache is None else cache
     out: dict[str, LinearUnit] = {}
     unmodelled = []
@@ -305,8 +287,6 @@ def linear_units(
         n_out = len(u.outputs)
         if isinstance(u, FmuUnit) and u.model_description.derivatives and u.real_only:
             out[up.name] = _fmu_linear(up, plan.parameters.get(up.name, {}), discretisation, cache)
-        elif isinstance(u, IsmcController):
-            out[up.name] = _ismc_linear(up)
         elif callable(getattr(u, "linear_model", None)):
             out[up.name] = _declared_linear(up)
         else:

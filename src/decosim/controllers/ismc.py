@@ -304,6 +304,30 @@ class IsmcController(PythonUnit):
         u_ism = -mu * sigma / (float(np.linalg.norm(sigma)) + p.beta)
         return np.concatenate([u_lin + u_ism, sigma, u_lin, u_ism])
 
+    def linear_model(self) -> Any:
+        """The controller's linear part as a static map (what the coupling check steps).
+
+        ``u = u_lin = k [x; w]`` (the linear gain of Eq. 3-29 on every input); ``sigma`` and
+        ``u_ism`` have no linear part (the switching term is left out, as the
+        coupling check models the closed loop's linear dynamics).
+
+        Returns
+        -------
+        decosim.linearize.LinearModel
+            No states; ``D`` has the rows of ``u`` and ``u_lin`` equal to the gain.
+        """
+        from decosim.linearize import LinearModel
+
+        k = np.asarray(self.params.k, float)  # m x len(inputs)
+        m, n_in = k.shape
+        D = np.zeros((len(self.outputs), n_in))
+        D[0:m] = k  # u
+        D[2 * m : 3 * m] = k  # u_lin
+        return LinearModel(
+            np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((len(self.outputs), 0)), D,
+            (), tuple(self.inputs), tuple(self.outputs),
+        )  # fmt: skip
+
     def native_descriptor(self, timing: Any) -> Any:
         """This controller as :func:`~decosim.controllers.laws.ismc_law` for the native engine.
 
