@@ -147,6 +147,8 @@ def _frozen(a: np.ndarray | None) -> np.ndarray | None:
 
 #: Plans a :class:`Master` keeps (a campaign worker cycles through its cases' plans).
 _PLANS_KEPT = 8
+#: A kept plan the native engine was not asked about yet.
+_UNASKED = object()
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -424,10 +426,9 @@ class Master:
             u.name: dict(getattr(u, "parameters", {})) for u in self.units if hasattr(u, "set_parameters")
         }
         self._steps_checked: set[tuple[Any, ...]] = set()
-        # plans built, newest last: (stop, t0, every, case as it was, faults) -> plan
-        self._plans: list[tuple[tuple[Any, ...], RunPlan]] = []
-        # id(plan) -> (plan, why the native engine cannot run it or None)
-        self._native_why: dict[int, tuple[RunPlan, str | None]] = {}
+        # plans built, newest last: [(stop, t0, every, case as it was, faults), plan,
+        # why the native engine cannot run it (None: it can; _UNASKED: not asked yet)]
+        self._plans: list[list[Any]] = []
         #: How the last :meth:`run` was ended by a unit (:class:`RunEnded`), or None.
         self.last_end: RunEnded | None = None
 
@@ -536,11 +537,11 @@ class Master:
         if not isinstance(case, CaseSpec):
             raise ConfigError(f"case must be a CaseSpec, got {type(case).__name__}")
         key = (float(stop), float(t0), every, case, tuple(faults))
-        for seen, built in reversed(self._plans):
+        for seen, built, _ in reversed(self._plans):
             if _same(seen, key):
                 return built
         built = self._build_plan(stop, case, tuple(faults), t0, every, n_steps)
-        self._plans = [*self._plans[-(_PLANS_KEPT - 1) :], (copy.deepcopy(key), built)]
+        self._plans = [*self._plans[-(_PLANS_KEPT - 1) :], [copy.deepcopy(key), built, _UNASKED]]
         return built
 
     def _build_plan(
@@ -761,13 +762,10 @@ class Master:
         if self.engine != "python":  # the same loop in C when every unit and fault has a native form
             from decosim.engine import native
 
-            seen = self._native_why.get(id(plan))
-            if seen is None or seen[0] is not plan:  # asked once per plan: the answer is the plan's
-                seen = (plan, native.unsupported(plan))
-                kept = {id(built) for _, built in self._plans}  # forget the plans no longer kept
-                self._native_why = {k: v for k, v in self._native_why.items() if k in kept}
-                self._native_why[id(plan)] = seen
-            why = seen[1]
+            entry = next(e for e in self._plans if e[1] is plan)  # plan() just kept it
+            if entry[2] is _UNASKED:  # asked once per plan: the answer is the plan's
+                entry[2] = native.unsupported(plan)
+            why = entry[2]
             if why is None:
                 executor = native.run
                 self.last_engine = "native"

@@ -551,9 +551,9 @@ def _execute_all(
             bar = tqdm(total=len(exp.runs), initial=skipped, unit="run", desc=exp.campaign.name)
         sizes = _batches(exp.campaign.run.batch, len(todo), _n_workers(client, workers))
         reuse = exp.campaign.run.reuse_assembly
-        starts = [sum(sizes[:j]) for j in range(len(sizes))]
-        for i, size in zip(starts, sizes, strict=True):
-            batch = todo[i : i + size]
+        i = 0
+        for size in sizes:
+            batch, i = todo[i : i + size], i + size
             args = [
                 (
                     plan.run_id,
