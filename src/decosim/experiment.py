@@ -575,6 +575,10 @@ def _run(
     try:
         with stop.mode(raising=True):
             metrics, figs = _family_outputs(system, folder, figures, progress, log)
+            if stop.requested():  # a signal whose KeyboardInterrupt was swallowed on the way
+                # (raised inside a finaliser or a C callback, Python only prints "Exception
+                # ignored"): the run was still interrupted, and says so
+                raise KeyboardInterrupt(signal.Signals(stop.signum).name)
     except BaseException as exc:
         if not (isinstance(exc, KeyboardInterrupt) or stop.requested()):
             folder.cleanup_tmp()
