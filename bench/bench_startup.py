@@ -17,6 +17,14 @@ Both commands run with compiled bytecode cached, as in an installed package
 one warm-up run of each first): without it every decosim module is compiled
 from source at each start (about 1 s here), which says nothing about decosim.
 
+A third command, ``floor``, imports only the third-party modules a run cannot
+do without, and nothing of decosim: fmpy with its model-description reader (which
+parses with lxml), pydantic's model machinery (the system file's typed schema,
+issue 6) and pyarrow's parquet writer (the case files), with the garbage
+collector off and the objects frozen at exit as the ``decosim`` command does. Its ratio is the least
+any ``decosim run`` built on these libraries can reach on this machine; the rest
+of the run's ratio is decosim's own modules and work.
+
 ``--importtime`` also prints the slowest top-level imports of one ``decosim run``
 (``python -X importtime``), to see what the start-up costs.
 
@@ -37,6 +45,18 @@ import time
 from pathlib import Path
 
 RUN = "import sys; from decosim.cli import main; sys.exit(main())"
+#: The third-party imports of a plain run (``tests/test_startup.py`` checks that a run imports each).
+FLOOR_MODULES = (
+    "fmpy",
+    "fmpy.model_description",
+    "lxml.etree",
+    "pydantic.main",
+    "pydantic.types",
+    "pydantic.plugin._loader",  # imported (with importlib.metadata) as a validator is built
+    "pyarrow._parquet",
+)
+#: with the collector handled as the ``decosim`` command handles it (:mod:`decosim._gc`)
+FLOOR = "import gc; gc.disable(); import " + ", ".join(FLOOR_MODULES) + "; gc.freeze()"
 
 
 def write_system(folder: Path, stop: float) -> Path:
@@ -98,22 +118,29 @@ def main(argv: list[str] | None = None) -> int:
         ENV["PYTHONPYCACHEPREFIX"] = str(folder / "pycache")
         system = write_system(folder, args.stop)
         base_cmd = [sys.executable, "-c", "import fmpy"]
+        floor_cmd = [sys.executable, "-c", FLOOR]
         runs = []
         bases = []
+        floors = []
         timed(base_cmd, folder)  # warm-up: bytecode compiled and cached
+        timed(floor_cmd, folder)
         timed([sys.executable, "-c", RUN, "run", str(system), "--out", "warm", "--no-progress"], folder)
         for i in range(args.repeat):
             bases.append(timed(base_cmd, folder))
+            floors.append(timed(floor_cmd, folder))
             cmd = [sys.executable, "-c", RUN, "run", str(system), "--out", f"run-{i}", "--no-progress"]
             runs.append(timed(cmd, folder))
-        b, r = statistics.median(bases), statistics.median(runs)
+        b, r, f = statistics.median(bases), statistics.median(runs), statistics.median(floors)
         print(f"two Floor FMUs + a record, no controllers, {args.stop:g} s of 1 ms steps, "
               f"{args.repeat} repetitions")  # fmt: skip
         print(f"  {'':34s} {'median':>9s} {'best':>9s}")
         label = 'python -c "import fmpy"'
         print(f"  {label:34s} {b:8.3f}s {min(bases):8.3f}s")
+        print(f"  {'floor (third-party imports only)':34s} {f:8.3f}s {min(floors):8.3f}s")
         print(f"  {'decosim run two.toml':34s} {r:8.3f}s {min(runs):8.3f}s")
         print(f"  ratio (medians) {r / b:.2f}x   (best/best {min(runs) / min(bases):.2f}x; target <= 2x)")
+        print(f"  floor ratio (medians) {f / b:.2f}x   (best/best {min(floors) / min(bases):.2f}x): "
+              "the third-party imports alone")  # fmt: skip
         if args.importtime:
             cmd = [sys.executable, "-c", RUN, "run", str(system), "--out", "imports", "--no-progress"]
             print("slowest top-level imports of one decosim run (cumulative):")

@@ -65,6 +65,19 @@ def test_plain_run_imports_only_what_it_uses(tmp_path: Path, floor_fmu: Path) ->
     assert {"decosim.kinds.fmu", "decosim.kinds.record"} <= modules
     loaded = sorted(m for m in modules if any(m == n or m.startswith(n + ".") for n in NOT_IMPORTED))
     assert loaded == []
+    # bench_startup's floor (the third-party imports alone) is a part of what the run imports
+    assert set(_bench_floor_modules()) <= modules
+
+
+def _bench_floor_modules() -> tuple[str, ...]:
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_startup.py"
+    spec = importlib.util.spec_from_file_location("bench_startup", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.FLOOR_MODULES
 
 
 def test_kind_registry_lists_every_type_without_importing() -> None:
@@ -156,3 +169,53 @@ def test_command_leaves_the_collector_as_it_was(tmp_path: Path, floor_fmu: Path)
         assert not gc.isenabled() and gc.get_freeze_count() == 0
     finally:
         gc.enable()
+
+
+_PLUGIN = '''\
+import os
+import pathlib
+
+pathlib.Path(os.environ["FAKE_PLUGIN_MARK"]).write_text("loaded")
+
+
+class _Plugin:
+    def new_schema_validator(self, *args, **kwargs):
+        return None, None, None
+
+
+plugin = _Plugin()
+'''
+
+
+@pytest.mark.parametrize("setting, loaded", [(None, False), ("", True), ("other", True), ("1", False)])
+def test_command_loads_pydantic_plugins_only_if_the_user_says_so(
+    tmp_path: Path, floor_fmu: Path, setting: str | None, loaded: bool
+) -> None:
+    # an installed distribution with a pydantic plug-in (an entry point of the group
+    # "pydantic") that leaves a mark when pydantic loads it
+    site = tmp_path / "site"
+    dist = site / "fakeplugin-1.0.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fakeplugin\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[pydantic]\nfake = fakeplugin:plugin\n")
+    (site / "fakeplugin.py").write_text(_PLUGIN)
+    mark = tmp_path / "mark"
+    env = {k: v for k, v in os.environ.items() if k != "PYDANTIC_DISABLE_PLUGINS"}
+    env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [env.get("PYTHONPATH")])])
+    env["FAKE_PLUGIN_MARK"] = str(mark)
+    if setting is not None:
+        env["PYDANTIC_DISABLE_PLUGINS"] = setting
+    path = _plain_system(tmp_path)
+    code = (
+        "import sys; from decosim.cli import main; "
+        f"sys.exit(main(['run', {str(path)!r}, '--out', {str(tmp_path / 'out')!r}, '--no-progress']))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert mark.exists() is loaded
+    # the same plug-in is loaded by a program that imports decosim and validates a file
+    mark.unlink(missing_ok=True)
+    code = f"from decosim.system import load_system; load_system({str(path)!r})"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert mark.exists() is (setting != "1")

@@ -41,6 +41,11 @@ EPILOG = """\
 exit status: 0 success, 1 `validate` found problems, 2 configuration or usage
 error, 3 a simulation failed part-way (partial results kept), 70 internal error
 (traceback saved), 74 I/O error, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
+
+environment: DECOSIM_CACHE (built FMUs and kernels; default ~/.cache/decosim);
+PYDANTIC_DISABLE_PLUGINS (decosim sets it to __all__ unless it is set: pydantic
+plug-ins are not loaded for decosim's own file checks; set it to an empty value
+to load them).
 """
 
 
@@ -770,6 +775,23 @@ def _freeze_at_exit() -> None:
 _EXIT_FREEZE = False
 
 
+def _no_pydantic_plugins() -> None:
+    """Do not load pydantic plug-ins in the ``decosim`` command, unless the user chose otherwise.
+
+    Pydantic looks for plug-ins (an experimental hook for validation tracing, such
+    as logfire's) when it builds the first validator: it reads the entry points of
+    every installed distribution, 20-35 ms of each ``decosim run`` in a full
+    environment (about a tenth of a short run), for decosim's checks of its own
+    files, which no plug-in is meant to see. ``PYDANTIC_DISABLE_PLUGINS`` is
+    pydantic's own switch; a value the user has set, even an empty one (which
+    loads every plug-in), is kept. Child processes (a campaign's workers) inherit
+    the choice. Only the command does this: ``import decosim`` changes nothing.
+    """
+    import os
+
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``decosim`` console script; returns the exit status.
 
@@ -777,6 +799,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     (status 2 or 0), as for any command-line tool.
     """
     _freeze_at_exit()
+    _no_pydantic_plugins()
     argv = list(sys.argv[1:] if argv is None else argv)
     with _crash.sigterm_raises():
         try:
