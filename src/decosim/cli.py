@@ -42,10 +42,10 @@ exit status: 0 success, 1 `validate` found problems, 2 configuration or usage
 error, 3 a simulation failed part-way (partial results kept), 70 internal error
 (traceback saved), 74 I/O error, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
 
-environment: DECOSIM_CACHE (built FMUs and kernels; default ~/.cache/decosim);
-PYDANTIC_DISABLE_PLUGINS (decosim sets it to __all__ unless it is set: pydantic
-plug-ins are not loaded for decosim's own file checks; set it to an empty value
-to load them).
+environment: DECOSIM_CACHE, the folder of built FMUs, compiled kernels and saved
+tracebacks (default ~/.cache/decosim); PYDANTIC_DISABLE_PLUGINS, which decosim
+sets to __all__ when it is unset (pydantic plug-ins are not loaded for decosim's
+checks of its own files; an empty value loads them).
 """
 
 
