@@ -530,7 +530,8 @@ def test_killing_a_worker_loses_no_finished_run(tmp_path, client):
     assert len(first.index) == 12
     # resume: whatever was lost is run again; nothing finished is run twice
     res = run_campaign(path, out, client=client, progress=False)
-    assert res.all_completed and len(res.index) == 12
+    lost = res.index[res.index.status != "completed"]
+    assert res.all_completed and len(res.index) == 12, lost[["run_id", "attempts", "error"]].to_string()
     assert res.index.run_id.is_unique
     assert _mtimes(out, done) == before
     assert all(folder_status(runs / i)[0] == "completed" for i in res.index.run_id)

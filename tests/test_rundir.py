@@ -472,3 +472,55 @@ def test_a_long_run_streams_blocks_and_its_memory_does_not_grow(tmp_path, monkey
     # holding the rows would add 0.9 * full; what grows is the inputs' per-step tables (the
     # ground record resampled to the step and the time grid: 2 x 8 bytes per step ~ 0.35 * full)
     assert peak[120.0] - peak[12.0] < 0.5 * full, (peak, full)
+
+
+def test_a_folder_left_with_only_an_empty_cases_folder_is_free(tmp_path, floor_fmu) -> None:
+    # what a process killed between claim's mkdir of cases/ and its run.json leaves behind
+    # (a campaign worker killed there made every retry of its run fail)
+    out = tmp_path / "left"
+    (out / "cases").mkdir(parents=True)
+    run_system(parse_system(_small(cases=("passive",))), out, figures=False, progress=False)
+    assert open_run(out).case_names == ("passive",)
+    # a cases/ with anything in it is not ours to take
+    other = tmp_path / "other"
+    (other / "cases").mkdir(parents=True)
+    (other / "cases" / "mine.parquet").write_bytes(b"x")
+    with pytest.raises(ConfigError, match=r"not a decosim run folder \(holds cases\)"):
+        run_system(parse_system(_small()), other, figures=False, progress=False, overwrite=True)
+    assert _files(other) == ["cases", "cases/mine.parquet"]
+
+
+class _Killed(BaseException):
+    """The process dies here (nothing after it runs, no handler cleans up)."""
+
+
+def test_clearing_an_earlier_run_removes_run_json_last(tmp_path, floor_fmu, monkeypatch) -> None:
+    import shutil
+
+    from decosim import rundir
+
+    out = tmp_path / "run"
+    run_system(parse_system(_small(cases=("passive",))), out, figures=False, progress=False)
+    rmtree = shutil.rmtree
+
+    def dies_on_cases(path, *args, **kwargs):  # the process dies while it removes cases/
+        if Path(path) == out / "cases":
+            raise _Killed
+        return rmtree(path, *args, **kwargs)
+
+    listdir = os.listdir
+
+    def run_json_first(path=".", *args, **kwargs):  # whatever order the file system gives
+        names = listdir(path, *args, **kwargs)
+        return sorted(names, key=lambda e: e != "run.json") if Path(path) == out else names
+
+    monkeypatch.setattr(rundir.shutil, "rmtree", dies_on_cases)
+    monkeypatch.setattr(rundir.os, "listdir", run_json_first)
+    system = parse_system(_small(cases=("passive",)))
+    with pytest.raises(_Killed):
+        run_system(system, out, figures=False, progress=False, overwrite=True)
+    monkeypatch.setattr(rundir.shutil, "rmtree", rmtree)
+    monkeypatch.setattr(rundir.os, "listdir", listdir)
+    assert (out / "run.json").exists()  # still a run folder: the next overwrite clears it
+    run_system(system, out, figures=False, progress=False, overwrite=True)
+    assert open_run(out).status == "completed"

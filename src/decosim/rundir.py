@@ -553,6 +553,21 @@ class ParquetRecorder:
 # --------------------------------------------------------------------------- writing a folder
 
 
+def _unclaimed_cases(path: Path) -> bool:
+    """``path`` is an empty ``cases/`` folder.
+
+    :meth:`RunFolderWriter.claim` makes it just before it writes ``run.json``: a
+    process killed between the two (a campaign worker) leaves it behind alone, and
+    the folder is still free for a run (its retry found it "not a run folder").
+    """
+    if path.name != "cases" or path.is_symlink() or not path.is_dir():
+        return False
+    try:
+        return not os.listdir(path)
+    except OSError:
+        return False
+
+
 def _is_run_folder(folder: Path) -> dict[str, Any] | None:
     """The parsed run.json if ``folder`` holds a decosim run (this or the older layout)."""
     try:
@@ -614,7 +629,7 @@ class RunFolderWriter:
             return
         info = _is_run_folder(out)
         if info is None:
-            leftovers = [e for e in entries if not _TMP.match(e)]
+            leftovers = [e for e in entries if not (_TMP.match(e) or _unclaimed_cases(out / e))]
             if leftovers:
                 raise ConfigError(
                     f"--out {out}: the folder is not empty and is not a decosim run folder "
@@ -637,8 +652,14 @@ class RunFolderWriter:
             )
 
     def _clear(self) -> None:
+        """Remove the earlier run's entries, ``run.json`` last.
+
+        A process killed part-way leaves a folder that still says it holds a run
+        (which the next ``overwrite`` clears again), never a ``cases/`` without it.
+        """
         out = self.out
-        for e in os.listdir(out):
+        names = sorted(os.listdir(out), key=lambda e: e == RUN_FILE)
+        for e in names:
             p = out / e
             if e in _RUN_ENTRIES or _TMP.match(e) or e.startswith(".figures.tmp-"):
                 if p.is_dir() and not p.is_symlink():
