@@ -59,9 +59,10 @@ What is linearised
   feedthrough (the rest of ``D`` is zero, consistently with the graph).
 - Records are exogenous: no deviation.
 - ISMC controllers declare their linear part (``IsmcController.linear_model``):
-  ``u = k [x; w]`` (the LMI state feedback, also ``u_lin``). The switching term ``u_ism`` is a bounded input
-  (``|u_ism| <= mu``) acting like a disturbance and is left out, as is the
-  integral inside ``sigma`` (not fed back except through ``u_ism``).
+  ``u = k [x; w]`` (the LMI state feedback, also ``u_lin``). The switching
+  term ``u_ism`` is a bounded input (``|u_ism| <= mu``) acting like a
+  disturbance and is left out, as is the integral inside ``sigma`` (not fed
+  back except through ``u_ism``).
 - Units with neither an FMU nor a declared linear model, and FMUs that
   declare no states (no ``ModelStructure/Derivatives``, as many third-party
   co-simulation FMUs) or have Integer/Boolean ports, are treated as

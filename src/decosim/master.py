@@ -52,8 +52,8 @@ re-read outputs read back after the step, untouched since, is skipped (from
 
 Recording. Rows go to a :class:`~decosim.recording.Recorder` in consecutive
 blocks of :attr:`RecordPlan.block_rows` rows (about 0.5 % of the run, at most
-4096, at least 128 or all rows when fewer); the executor holds one block, so memory does not grow with
-the run. At every block boundary the progress hook is called and
+4096, at least 128 or all rows when fewer); the executor holds one block, so
+memory does not grow with the run. At every block boundary the progress hook is called and
 ``stop_requested()`` is asked (:class:`~decosim.errors.RunInterrupted`).
 
 A failure part-way raises :class:`~decosim.errors.SimulationError` (or a
@@ -518,6 +518,12 @@ class Master:
             Naming what is wrong (stop time, record every, unknown or disabled
             component, parameter, fault target).
         """
+        return self._entry(stop, case, faults, t0, every)[1]
+
+    def _entry(
+        self, stop: float, case: CaseSpec | None, faults: Sequence[FaultSpec], t0: float, every: int
+    ) -> list[Any]:
+        """:meth:`plan`'s checks, then its kept ``[key, plan, native answer]`` (built if new)."""
         h = self.step
         for name, val in (("stop", stop), ("t0", t0)):
             if isinstance(val, bool) or not isinstance(val, (int, float)) or not np.isfinite(val):
@@ -537,12 +543,13 @@ class Master:
         if not isinstance(case, CaseSpec):
             raise ConfigError(f"case must be a CaseSpec, got {type(case).__name__}")
         key = (float(stop), float(t0), every, case, tuple(faults))
-        for seen, built, _ in reversed(self._plans):
-            if _same(seen, key):
-                return built
+        for entry in reversed(self._plans):
+            if _same(entry[0], key):
+                return entry
         built = self._build_plan(stop, case, tuple(faults), t0, every, n_steps)
-        self._plans = [*self._plans[-(_PLANS_KEPT - 1) :], [copy.deepcopy(key), built, _UNASKED]]
-        return built
+        entry = [copy.deepcopy(key), built, _UNASKED]
+        self._plans = [*self._plans[-(_PLANS_KEPT - 1) :], entry]
+        return entry
 
     def _build_plan(
         self, stop: float, case: CaseSpec, faults: tuple[FaultSpec, ...], t0: float, every: int, n_steps: int
@@ -754,7 +761,8 @@ class Master:
             (None with a custom recorder). Subclasses: :class:`DivergenceError`
             (a non-finite value), :class:`RunInterrupted`.
         """
-        plan = self.plan(stop, case, faults, t0, every)
+        entry = self._entry(stop, case, faults, t0, every)
+        plan = entry[1]
         own = recorder is None
         rec: Recorder = MemoryRecorder() if recorder is None else recorder
         executor: Callable[..., None] = run_python
@@ -762,7 +770,6 @@ class Master:
         if self.engine != "python":  # the same loop in C when every unit and fault has a native form
             from decosim.engine import native
 
-            entry = next(e for e in self._plans if e[1] is plan)  # plan() just kept it
             if entry[2] is _UNASKED:  # asked once per plan: the answer is the plan's
                 entry[2] = native.unsupported(plan)
             why = entry[2]
