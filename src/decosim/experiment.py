@@ -25,6 +25,7 @@ import contextlib
 import dataclasses
 import importlib.util
 import math
+import shutil
 import signal
 import threading
 import time
@@ -712,29 +713,58 @@ def _run(run: _Run, end: Callable[[], None]) -> ExperimentResult:
 
         bar = tqdm(total=len(run.selected) * run.system.n_steps, unit="step", unit_scale=True, leave=True)
     ended: list[str] = []
+    pool = _figure_pool(run)
     try:
-        for i, case in enumerate(run.selected):
-            if run.stop.requested():
-                run.finish("interrupted", f"interrupted before case {case.name!r}")
-                raise _interrupted(run.stop, f"before case {case.name!r}")
+        try:
+            for i, case in enumerate(run.selected):
+                if run.stop.requested():
+                    run.finish("interrupted", f"interrupted before case {case.name!r}")
+                    raise _interrupted(run.stop, f"before case {case.name!r}")
+                if bar is not None:
+                    bar.set_description(case.name)
+                note = _case(run, i, case, bar)
+                if note is not None:
+                    ended.append(note)
+                if pool is not None:
+                    pool.case_done(case.name)
+        finally:
             if bar is not None:
-                bar.set_description(case.name)
-            note = _case(run, i, case, bar)
-            if note is not None:
-                ended.append(note)
+                bar.close()
+        end()
+        if run.crashed:  # no metrics or figures of a run whose FMUs crashed
+            message = "; ".join(run.crashed)
+            run.folder.save(phase="done")
+            run.finish("failed", message)
+            raise FmuCrash(message)
+        metrics, figs = _outputs(run, pool)
     finally:
-        if bar is not None:
-            bar.close()
-    end()
-    if run.crashed:  # no metrics or figures of a run whose FMUs crashed
-        message = "; ".join(run.crashed)
-        run.folder.save(phase="done")
-        run.finish("failed", message)
-        raise FmuCrash(message)
-    metrics, figs = _outputs(run)
+        if pool is not None:  # stopped; a staging folder left behind holds no run's figures
+            pool.close()
+            shutil.rmtree(pool.staging, ignore_errors=True)
     run.folder.save(phase="done", **({"message": "; ".join(ended)} if ended else {}))
     run.finish("ended" if ended else "completed", None)
     return ExperimentResult(run.folder.out, open_run(run.folder.out), metrics, figs)
+
+
+def _figure_pool(run: _Run) -> Any:
+    """Workers that draw the family's figures beside the cases (:mod:`decosim.figure_pool`), or None."""
+    if not run.opts.figures:
+        return None
+    fam = _family(run.system.meta, run.system.source)
+    if fam is None:
+        return None
+    from decosim import figure_pool
+
+    staging = _staging(run.folder)
+    staging.mkdir(exist_ok=True)
+    return figure_pool.start(fam, run.folder.out, staging)
+
+
+def _staging(folder: RunFolderWriter) -> Path:
+    """Where this process writes its figures before they are moved into ``figures/``."""
+    import os
+
+    return folder.out / f".figures.tmp-{os.getpid()}"
 
 
 def _case(run: _Run, i: int, case: Any, bar: Any) -> str | None:
@@ -837,7 +867,7 @@ def _settle(
     raise error
 
 
-def _outputs(run: _Run) -> tuple[Any, tuple[Path, ...]]:
+def _outputs(run: _Run, pool: Any = None) -> tuple[Any, tuple[Path, ...]]:
     """The family's metrics and figures; a signal meanwhile ends the run as interrupted."""
     folder, stop = run.folder, run.stop
     try:
@@ -845,7 +875,7 @@ def _outputs(run: _Run) -> tuple[Any, tuple[Path, ...]]:
             est = None
             if getattr(run.system, "error_estimate", False):  # a companion run: <metric>_err
                 est = _posterior(run.system, run.selected, folder, run.master)
-            out = _family_outputs(run.system, folder, run.opts, run.asm, run.selected, est)
+            out = _family_outputs(run.system, folder, run.opts, run.asm, run.selected, est, pool)
             if stop.requested():  # a signal whose KeyboardInterrupt was swallowed on the way
                 # (raised inside a finaliser or a C callback, Python only prints "Exception
                 # ignored"): the run was still interrupted, and says so
@@ -899,9 +929,18 @@ def _commands(
 
 
 def _family_outputs(
-    system: Any, folder: RunFolderWriter, opts: Any, asm: Any, selected: Sequence[Any], estimate: Any = None
+    system: Any,
+    folder: RunFolderWriter,
+    opts: Any,
+    asm: Any,
+    selected: Sequence[Any],
+    estimate: Any = None,
+    pool: Any = None,
 ) -> tuple[Any, tuple[Path, ...]]:
-    """metrics.csv (the family's, with the command counts of :func:`_commands`) and the figures."""
+    """metrics.csv (the family's, with the command counts of :func:`_commands`) and the figures.
+
+    With ``pool`` (:mod:`decosim.figure_pool`) its workers draw the figures, else this process.
+    """
     import os
 
     from decosim.actuators import merge_metrics
@@ -928,7 +967,7 @@ def _family_outputs(
     if not figures:
         return metrics, ()
     folder.save(phase="figures")
-    staging = folder.out / f".figures.tmp-{os.getpid()}"
+    staging = _staging(folder)
     staging.mkdir(exist_ok=True)
     bar = None
     if progress:
@@ -942,7 +981,8 @@ def _family_outputs(
             bar.update(1)
 
     try:
-        paths = fam.figures(run, metrics, staging, say) or []
+        paths = fam.figures(run, metrics, staging, say) if pool is None else pool.finish(metrics, say)
+        paths = paths or []
     except OSError as exc:
         raise OutputError(f"{staging}: cannot write figures ({exc.strerror or exc})") from exc
     finally:

@@ -12,12 +12,20 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 if TYPE_CHECKING:  # pandas costs ~0.3 s to import; a run without a family never needs it
     import pandas as pd
 
-__all__ = ["Family", "RunData", "family_of", "family_problem", "known_families", "register_family"]
+__all__ = [
+    "Family",
+    "FigureJob",
+    "RunData",
+    "family_of",
+    "family_problem",
+    "known_families",
+    "register_family",
+]
 
 
 class RunData(Protocol):
@@ -31,8 +39,28 @@ class RunData(Protocol):
         """``time`` plus the requested recorded columns (all when None) of one case."""
 
 
+class FigureJob(NamedTuple):
+    """One figure a family draws: its file name and the call that writes it.
+
+    ``draw()`` writes the figure and returns its path (None: nothing to draw).
+    Jobs are independent of each other, so a run may draw them in any process
+    that holds the same run data (:mod:`decosim.figure_pool`).
+    """
+
+    name: str
+    draw: Callable[[], Path | None]
+
+
 class Family(Protocol):
-    """What a plant family provides. Every method may return nothing (None / empty)."""
+    """What a plant family provides. Every method may return nothing (None / empty).
+
+    A family may also split its figures into :class:`FigureJob` lists, so that a
+    run draws them beside its cases (:mod:`decosim.figure_pool`):
+    ``case_jobs(run, case, out)``, the figures that need one case's rows alone,
+    asked for as soon as that case's file is complete, and ``rest_jobs(run,
+    metrics, out)``, the others; ``figures`` then draws the same figures as the
+    two lists together.
+    """
 
     name: str
 

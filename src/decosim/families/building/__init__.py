@@ -65,6 +65,18 @@ class BuildingFamily:
 
         return draw_figures(run, metrics, Path(out), progress)
 
+    def case_jobs(self, run: Any, case: str, out: Path) -> list[Any]:
+        """The figures of one case alone (:func:`.figures.case_jobs`)."""
+        from decosim.families.building.figures import case_jobs
+
+        return case_jobs(run, case, Path(out))
+
+    def rest_jobs(self, run: Any, metrics: Any, out: Path) -> list[Any]:
+        """The figures of every case and the metrics (:func:`.figures.rest_jobs`)."""
+        from decosim.families.building.figures import rest_jobs
+
+        return rest_jobs(run, metrics, Path(out))
+
     def table(self, metrics: Any) -> str:
         """Cases side by side, Table 3-1's layout, the J criteria (:func:`.tables.metrics_table`)."""
         from decosim.families.building.tables import metrics_table

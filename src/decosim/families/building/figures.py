@@ -24,6 +24,7 @@ m/s2, forces kN, the damper command V (N through h0 = 1 N/V).
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +39,7 @@ import pandas as pd
 from matplotlib.ticker import MaxNLocator
 
 from decosim.families.plotting import save_figure
+from decosim.family import FigureJob
 from decosim.records import G
 
 __all__ = [
@@ -45,7 +47,9 @@ __all__ = [
     "BAR_LIMIT",
     "THESIS_FIGURES",
     "building_figures",
+    "case_jobs",
     "draw_figures",
+    "rest_jobs",
     "shown_storeys",
 ]
 
@@ -133,39 +137,66 @@ def draw_figures(
     out: Path,
     progress: Callable[[str], None] | None = None,
 ) -> list[Path]:
-    """Write the building figures of ``run`` (a :class:`decosim.family.RunData`) into ``out``."""
+    """Write the building figures of ``run`` (a :class:`decosim.family.RunData`) into ``out``.
+
+    The jobs of :func:`case_jobs` (every case in run order), then those of
+    :func:`rest_jobs`, drawn one after the other.
+    """
+    out = Path(out)
+    jobs = [job for case in run.case_names for job in case_jobs(run, case, out)]
+    jobs += rest_jobs(run, metrics, out)
+    if jobs:
+        out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for job in jobs:
+        if progress is not None:
+            progress(job.name)
+        if (path := job.draw()) is not None:
+            written.append(path)
+    return written
+
+
+def case_jobs(run: Any, case: str, out: Path) -> list[FigureJob]:
+    """The figures that need ``case``'s rows alone, drawable as soon as its file is complete.
+
+    ``ground_motion.png`` with the run's first case and the case's time history
+    (for up to :data:`ALL_STOREYS_LIMIT` storeys, which show every storey; a taller
+    building's time history picks its largest-drift storey from the metrics and is
+    one of :func:`rest_jobs`).
+    """
     floors = list(run.meta.get("floors", []))
-    if not floors or not run.case_names:
+    cases = list(run.case_names)
+    if not floors or case not in cases:
         return []
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    n = len(floors)
+    jobs = []
+    if case == cases[0]:
+        jobs.append(FigureJob("ground_motion.png", functools.partial(_ground_figure, run, case, out)))
+    if len(floors) <= ALL_STOREYS_LIMIT:
+        jobs.append(_time_history_job(run, None, out, floors, cases, case))
+    return jobs
+
+
+def rest_jobs(run: Any, metrics: pd.DataFrame | None, out: Path) -> list[FigureJob]:
+    """The figures that need every case or the metrics (the thesis figures, envelopes, ...)."""
+    floors = list(run.meta.get("floors", []))
     cases = list(run.case_names)
-    written: list[Path] = []
-
-    def note(name: str) -> None:
-        if progress is not None:
-            progress(name)
-
-    note("ground_motion.png")
-    if (path := _ground_figure(run, cases[0], out)) is not None:
-        written.append(path)
-    for ci, case in enumerate(cases):
-        name = f"time_history_{ci:02d}_{_slug(case)}.png"
-        note(name)
-        written.append(_time_history_figure(run, metrics, out, floors, case, name))
-
-    written += _thesis_figures(run, metrics, out, floors, cases, note)
-
+    if not floors or not cases:
+        return []
+    out = Path(out)
+    n = len(floors)
+    jobs = []
+    if n > ALL_STOREYS_LIMIT:
+        jobs += [_time_history_job(run, metrics, out, floors, cases, case) for case in cases]
+    jobs += _thesis_jobs(run, metrics, out, floors, cases)
     if metrics is None or metrics.empty:
-        return written
-    note("envelopes.png")
-    written.append(_envelopes_figure(metrics, out, n, cases))
+        return jobs
+    jobs.append(FigureJob("envelopes.png", functools.partial(_envelopes_figure, metrics, out, n, cases)))
     hcases = [c for c in ("passive", "passive-on", "semi-active") if c in cases]
     hcases += [c for c in cases if c not in _BASE][:1]
     if hcases:
-        note("hysteresis.png")
-        written.append(_hysteresis_figure(run, metrics, out, floors, cases, hcases))
+        draw = functools.partial(_hysteresis_figure, run, metrics, out, floors, cases, hcases)
+        jobs.append(FigureJob("hysteresis.png", draw))
     ctrls = {
         str(d["plant"]): (name, float(d["beta"]))
         for name, d in (run.designs or {}).items()
@@ -175,9 +206,16 @@ def draw_figures(
         (c for c in ("semi-active", *cases) if c in cases and c not in ("no damper", "passive")), None
     )
     if ctrls and scase is not None:
-        note("sliding.png")
-        written.append(_sliding_figure(run, metrics, out, floors, cases, scase, ctrls))
-    return written
+        draw = functools.partial(_sliding_figure, run, metrics, out, floors, cases, scase, ctrls)
+        jobs.append(FigureJob("sliding.png", draw))
+    return jobs
+
+
+def _time_history_job(
+    run: Any, metrics: pd.DataFrame | None, out: Path, floors: list[str], cases: list[str], case: str
+) -> FigureJob:
+    name = f"time_history_{cases.index(case):02d}_{_slug(case)}.png"
+    return FigureJob(name, functools.partial(_time_history_figure, run, metrics, out, floors, case, name))
 
 
 def _ground_figure(run: Any, case: str, out: Path) -> Path | None:
@@ -384,88 +422,100 @@ def _sliding_figure(
 
 
 _ORD = {1: "1st", 2: "2nd", 3: "3rd"}
+_LABEL = {"no damper": "no control", "passive": "passive actuator", "semi-active": "u_LMI + u_ISM"}
+_FORCE_FIGURES = (
+    ("3-11", "semi-active", "1st floor control force with no faults"),
+    ("3-12", "70% fault floor 1", "1st floor actuator force with 70% actuator fault"),
+)
 
 
-def _thesis_figures(
-    run: Any,
-    metrics: pd.DataFrame | None,
-    out: Path,
-    floors: list[str],
-    cases: list[str],
-    note: Callable[[str], None],
-) -> list[Path]:
+def _thesis_jobs(
+    run: Any, metrics: pd.DataFrame | None, out: Path, floors: list[str], cases: list[str]
+) -> list[FigureJob]:
     """Figs. 3-7 ... 3-16 of the thesis for its 3-storey building (section 3.4), where the cases exist."""
     if len(floors) != 3:
         return []
-    written: list[Path] = []
+    jobs: list[FigureJob] = []
     base = [c for c in ("no damper", "passive", "semi-active") if c in cases]
-    label = {"no damper": "no control", "passive": "passive actuator", "semi-active": "u_LMI + u_ISM"}
     if len(base) == 3:
-        frames = {c: _read(run, c, [f"{fl}.x" for fl in floors]) for c in base}
-        for i, fl in enumerate(floors, start=1):
-            num = f"3-{6 + i}"
-            name = f"fig{num.replace('-', '-0')}_floor{i}_displacement.png"
-            note(name)
-            fig, ax = plt.subplots(figsize=(9, 3.4))
-            for c in base:
-                df = frames[c]
-                if f"{fl}.x" in df:
-                    ax.plot(df["time"], df[f"{fl}.x"] * 100, lw=0.6, label=label[c])
-            ax.set_xlabel("time [s]")
-            ax.set_ylabel("displacement rel. ground [cm]")
-            ax.set_title(f"Fig. {num}: {_ORD[i]} floor displacements")
-            ax.legend(fontsize=8, loc="upper right")
-            ax.grid(alpha=0.3)
-            written.append(_save(fig, out / name, bottom=0.15, top=0.9, left=0.09))
+        for i in (1, 2, 3):
+            name = f"fig3-{6 + i:02d}_floor{i}_displacement.png"
+            draw = functools.partial(_displacement_figure, run, out / name, floors, base, i)
+            jobs.append(FigureJob(name, draw))
     peak = metrics is not None and not metrics.empty and "peak_displacement_m" in metrics
-
-    def bars(num: str, name: str, title: str, shown: list[str], labels: list[str]) -> None:
-        note(name)
-        fig, ax = plt.subplots(figsize=(7, 3.8))
-        width = 0.8 / len(shown)
-        for j, (c, lab) in enumerate(zip(shown, labels, strict=True)):
-            m = metrics[metrics["case"] == c].sort_values("storey")  # type: ignore[index]
-            ax.bar(m["storey"] + (j - (len(shown) - 1) / 2) * width, m["peak_displacement_m"] * 100, width,
-                   label=lab)  # fmt: skip
-        ax.set_xticks([1, 2, 3], [f"floor {i}" for i in (1, 2, 3)])
-        ax.set_ylabel("peak displacement\nrel. ground [cm]")
-        sub = "maximum displacement of each floor from the datum, reading R3.9"
-        ax.set_title(f"Fig. {num}: {title}\n({sub})", fontsize=10)
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3, axis="y")
-        written.append(_save(fig, out / name, bottom=0.1, top=0.85, left=0.13))
-
     if peak and len(base) == 3:
         title = "Maximum inter-floor displacements without fault"
-        bars("3-10", "fig3-10_peak_displacement_no_fault.png", title, base, [label[c] for c in base])
-    ctrl = [
-        ("3-11", "semi-active", "1st floor control force with no faults"),
-        ("3-12", "70% fault floor 1", "1st floor actuator force with 70% actuator fault"),
-    ]
-    for num, case, title in ctrl:
-        if case not in cases:
-            continue
-        name = f"fig{num}_floor1_damper_force_{_slug(case)}.png"
-        note(name)
-        df = _read(run, case, [f"{floors[0]}.f"])
-        if f"{floors[0]}.f" not in df:
-            continue
-        fig, ax = plt.subplots(figsize=(9, 3.4))
-        ax.plot(df["time"], df[f"{floors[0]}.f"] / 1e3, lw=0.6, color="C2")
-        _mark_faults(ax, _faults(run, case))
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("damper force [kN]")
-        ax.set_title(f"Fig. {num}: {title} ({case})")
-        ax.grid(alpha=0.3)
-        written.append(_save(fig, out / name, bottom=0.15, top=0.9, left=0.09))
+        jobs.append(_bars_job(metrics, out, "3-10", "fig3-10_peak_displacement_no_fault.png", title, base,
+                              [_LABEL[c] for c in base]))  # fmt: skip
+    for num, case, title in _FORCE_FIGURES:
+        if case in cases:
+            name = f"fig{num}_floor1_damper_force_{_slug(case)}.png"
+            draw = functools.partial(_force_figure, run, out / name, floors, case, num, title)
+            jobs.append(FigureJob(name, draw))
     if peak:
         for case, (num, title) in THESIS_FIGURES.items():
             shown = [c for c in ("no damper", "passive") if c in cases]
             if case in cases and shown:
-                bars(num, f"fig{num}_peak_displacement_{_slug(case)}.png",
-                     f"Maximum inter-floor displacement: {title}", [*shown, case],
-                     [*(label[c] for c in shown), f"u_LMI + u_ISM, {case}"])  # fmt: skip
-    return written
+                jobs.append(_bars_job(metrics, out, num, f"fig{num}_peak_displacement_{_slug(case)}.png",
+                                      f"Maximum inter-floor displacement: {title}", [*shown, case],
+                                      [*(_LABEL[c] for c in shown), f"u_LMI + u_ISM, {case}"]))  # fmt: skip
+    return jobs
+
+
+def _displacement_figure(run: Any, path: Path, floors: list[str], base: list[str], i: int) -> Path:
+    """Figs. 3-7 ... 3-9: floor ``i``'s displacement without control, passive and with ISMC."""
+    fl, num = floors[i - 1], f"3-{6 + i}"
+    fig, ax = plt.subplots(figsize=(9, 3.4))
+    for c in base:
+        df = _read(run, c, [f"{f}.x" for f in floors])  # every floor: read once per case
+        if f"{fl}.x" in df:
+            ax.plot(df["time"], df[f"{fl}.x"] * 100, lw=0.6, label=_LABEL[c])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("displacement rel. ground [cm]")
+    ax.set_title(f"Fig. {num}: {_ORD[i]} floor displacements")
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3)
+    return _save(fig, path, bottom=0.15, top=0.9, left=0.09)
+
+
+def _force_figure(run: Any, path: Path, floors: list[str], case: str, num: str, title: str) -> Path | None:
+    """Figs. 3-11, 3-12: the floor-1 damper force of one case."""
+    df = _read(run, case, [f"{floors[0]}.f"])
+    if f"{floors[0]}.f" not in df:
+        return None
+    fig, ax = plt.subplots(figsize=(9, 3.4))
+    ax.plot(df["time"], df[f"{floors[0]}.f"] / 1e3, lw=0.6, color="C2")
+    _mark_faults(ax, _faults(run, case))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("damper force [kN]")
+    ax.set_title(f"Fig. {num}: {title} ({case})")
+    ax.grid(alpha=0.3)
+    return _save(fig, path, bottom=0.15, top=0.9, left=0.09)
+
+
+def _bars_job(
+    metrics: pd.DataFrame, out: Path, num: str, name: str, title: str, shown: list[str], labels: list[str]
+) -> FigureJob:
+    return FigureJob(name, functools.partial(_bars_figure, metrics, out / name, num, title, shown, labels))
+
+
+def _bars_figure(
+    metrics: pd.DataFrame, path: Path, num: str, title: str, shown: list[str], labels: list[str]
+) -> Path:
+    """Figs. 3-10, 3-13 ... 3-16: peak displacement of each floor, cases side by side."""
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    width = 0.8 / len(shown)
+    for j, (c, lab) in enumerate(zip(shown, labels, strict=True)):
+        m = metrics[metrics["case"] == c].sort_values("storey")
+        ax.bar(m["storey"] + (j - (len(shown) - 1) / 2) * width, m["peak_displacement_m"] * 100, width,
+               label=lab)  # fmt: skip
+    ax.set_xticks([1, 2, 3], [f"floor {i}" for i in (1, 2, 3)])
+    ax.set_ylabel("peak displacement\nrel. ground [cm]")
+    sub = "maximum displacement of each floor from the datum, reading R3.9"
+    ax.set_title(f"Fig. {num}: {title}\n({sub})", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, path, bottom=0.1, top=0.85, left=0.13)
 
 
 def building_figures(

@@ -1,0 +1,244 @@
+"""Figures drawn beside the run, in two forked processes.
+
+A plant family that splits its figures into jobs (:class:`decosim.family.FigureJob`:
+``case_jobs`` and ``rest_jobs``, see :class:`decosim.family.Family`) has them drawn
+while the run goes on:
+
+- a **worker** forked from the run's process when the cases begin (before any
+  case runs, so it inherits no recorder thread) draws each case's own figures as
+  soon as that case's file is complete, while the next case runs;
+- once the metrics are known the run sends them to the worker, which forks a
+  **second worker**; the two take the remaining jobs (``rest_jobs``, and any case
+  figures still waiting) one at a time from a shared counter, so neither idles
+  while the other has several left.
+
+Each job writes one PNG into the run's staging folder, as a serial draw would.
+The workers report every job (its path, or the exception it raised, re-raised in
+the run's process) and leave with ``os._exit`` (no inherited clean-up runs in
+them). A job a worker never reported (it died, or was killed) is drawn afterwards
+by the run's own process, so a figure is never lost to a worker; an interrupted
+or failed run kills them (:meth:`FigurePool.close`). Workers ignore SIGINT and
+SIGTERM: the run's process decides. Where ``os.fork`` does not exist the run
+draws its figures itself (:func:`start` returns None).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import multiprocessing.connection as mpc
+import os
+import signal
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+__all__ = ["FigurePool", "start"]
+
+
+def start(family: Any, folder: Path, staging: Path) -> FigurePool | None:
+    """A :class:`FigurePool` for ``family``'s jobs, or None (no jobs, or no ``fork`` here)."""
+    if not (hasattr(os, "fork") and hasattr(family, "case_jobs") and hasattr(family, "rest_jobs")):
+        return None
+    return FigurePool(family, Path(folder), Path(staging))
+
+
+def _open(folder: Path) -> Any:
+    """The run folder as it is now, each column read once (the cases finished so far)."""
+    from decosim.families.cache import CachedRun
+    from decosim.rundir import open_run
+
+    return CachedRun(open_run(folder))
+
+
+class FigurePool:
+    """Two figure workers of one run (:mod:`decosim.figure_pool`).
+
+    Parameters
+    ----------
+    family : Family
+        The run's family (``case_jobs``, ``rest_jobs``).
+    folder : Path
+        The run folder (read back by the workers).
+    staging : Path
+        Where the figures are written.
+    """
+
+    def __init__(self, family: Any, folder: Path, staging: Path) -> None:
+        self.family, self.folder, self.staging = family, folder, staging
+        self._counter = multiprocessing.get_context("fork").Value("i", 0)
+        self._cases: list[str] = []
+        to_worker_r, self._to_worker = mpc.Pipe(duplex=False)
+        self._results: list[Any] = []
+        ends = [mpc.Pipe(duplex=False) for _ in range(2)]
+        sys.stdout.flush()
+        sys.stderr.flush()
+        self.pids: list[int] = []
+        pid = os.fork()
+        if pid == 0:  # the first worker: never returns
+            self._to_worker.close()
+            for r, _ in ends:
+                r.close()
+            _Worker(family, folder, staging, self._counter, to_worker_r, ends[0][1], ends[1][1]).serve()
+        to_worker_r.close()
+        self.pids.append(pid)
+        for r, w in ends:
+            w.close()
+            self._results.append(r)
+
+    def case_done(self, case: str) -> None:
+        """``case``'s file is complete: its figures may be drawn."""
+        self._cases.append(case)
+        with contextlib.suppress(OSError):  # a worker that died: its jobs are drawn at the end
+            self._to_worker.send(("case", case))
+
+    def finish(self, metrics: Any, progress: Callable[[str], None] | None = None) -> list[Path]:
+        """Hand the workers the metrics, wait for every job; the figures' paths in job order.
+
+        Raises what a job raised (the first, in job order).
+        """
+        with contextlib.suppress(OSError):
+            self._to_worker.send(("rest", metrics))
+        done: dict[int, tuple[str, Any, BaseException | None]] = {}
+        total: int | None = None
+        open_ = list(self._results)
+        while open_:
+            for conn in mpc.wait(open_):
+                try:
+                    msg = conn.recv()
+                except (EOFError, OSError):
+                    open_.remove(conn)
+                    continue
+                if msg[0] == "total":
+                    total = msg[1]
+                elif msg[0] == "job":
+                    _, index, name, path, error = msg
+                    done[index] = (name, path, error)
+                    if progress is not None:
+                        progress(name)
+        self.close()
+        if total is None or len(done) < total:  # a worker died: draw what it did not report
+            jobs = self._jobs(metrics)
+            for index, job in enumerate(jobs):
+                if index not in done:
+                    if progress is not None:
+                        progress(job.name)
+                    done[index] = (job.name, job.draw(), None)
+            total = len(jobs)
+        for index in range(total):
+            error = done[index][2]
+            if error is not None:
+                raise error
+        return [Path(done[i][1]) for i in range(total) if done[i][1] is not None]
+
+    def _jobs(self, metrics: Any) -> list[Any]:
+        """Every job, as the workers list them: the cases' in their order, then the rest."""
+        run = _open(self.folder)
+        jobs = [job for case in self._cases for job in self.family.case_jobs(run, case, self.staging)]
+        return jobs + list(self.family.rest_jobs(run, metrics, self.staging))
+
+    def close(self) -> None:
+        """Stop the workers (killed if still running) and collect them."""
+        with contextlib.suppress(OSError):
+            self._to_worker.close()
+        for conn in self._results:
+            conn.close()
+        for pid in self.pids:
+            with contextlib.suppress(ProcessLookupError, ChildProcessError):
+                if os.waitpid(pid, os.WNOHANG) == (0, 0):
+                    os.kill(pid, signal.SIGKILL)
+                    os.waitpid(pid, 0)
+        self.pids = []
+
+
+class _Worker:
+    """One worker's loop: take messages, draw the next job nobody has taken."""
+
+    def __init__(self, family: Any, folder: Path, staging: Path, counter: Any, inbox: Any,
+                 out: Any, second_out: Any) -> None:  # fmt: skip
+        self.family, self.folder, self.staging = family, folder, staging
+        self.counter, self.inbox, self.out, self.second_out = counter, inbox, out, second_out
+        self.jobs: list[Any] = []
+        self.complete = False  # every job is known (the metrics came)
+        self.second: int | None = None
+
+    def serve(self) -> None:
+        code = 0
+        try:
+            for s in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(s, signal.SIG_IGN)
+            while True:
+                if self.inbox is not None and ((not self.complete and not self._left()) or self.inbox.poll()):
+                    self._message()
+                    continue
+                index = self._take()
+                if index is None:
+                    if self.complete:
+                        break
+                    continue
+                self._draw(index)
+            self.out.send(("end",))
+        except BaseException:
+            code = 70
+        finally:
+            if self.second is not None:
+                with contextlib.suppress(ChildProcessError):
+                    os.waitpid(self.second, 0)
+            with contextlib.suppress(Exception):
+                sys.stdout.flush()
+                sys.stderr.flush()
+            os._exit(code)
+
+    def _left(self) -> bool:
+        return self.counter.value < len(self.jobs)
+
+    def _take(self) -> int | None:
+        with self.counter.get_lock():
+            index = self.counter.value
+            if index >= len(self.jobs):
+                return None
+            self.counter.value = index + 1
+        return index
+
+    def _message(self) -> None:
+        try:
+            msg = self.inbox.recv()
+        except EOFError:  # the run's process closed the pipe: nothing more will come
+            self.inbox, self.complete = None, True
+            return
+        run = _open(self.folder)
+        if msg[0] == "case":
+            self.jobs += self.family.case_jobs(run, msg[1], self.staging)
+            return
+        self.jobs += self.family.rest_jobs(run, msg[1], self.staging)
+        self.complete = True
+        self.inbox.close()
+        self.inbox = None
+        self.out.send(("total", len(self.jobs)))
+        if len(self.jobs) - self.counter.value > 1:
+            self._fork_second()
+        else:
+            self.second_out.close()
+
+    def _fork_second(self) -> None:
+        """The second worker: the same jobs, its own pipe to the run's process."""
+        pid = os.fork()
+        if pid == 0:
+            self.out.close()
+            self.out, self.second = self.second_out, None
+            return
+        self.second_out.close()
+        self.second = pid
+
+    def _draw(self, index: int) -> None:
+        job = self.jobs[index]
+        path, error = None, None
+        try:
+            path = job.draw()
+        except Exception as exc:  # re-raised in the run's process
+            error = exc
+        try:
+            self.out.send(("job", index, job.name, None if path is None else str(path), error))
+        except Exception:  # an exception that does not pickle: its text
+            self.out.send(("job", index, job.name, None, RuntimeError(f"{job.name}: {error!r}")))
