@@ -90,6 +90,27 @@ def test_time_histories_of_three_storeys_show_storey_2_and_the_fault_onsets(tmp_
     assert drawn["vlines"].count(1.25) == drawn["vlines"].count(2.0) == 5
 
 
+def test_a_time_history_drawn_on_a_kept_figure_is_the_one_a_new_figure_gives(tmp_path: Path) -> None:
+    from decosim.families import plotting
+    from decosim.families.building.figures import _time_history_figure
+
+    faults = {"fault": [{"target": "floor2.u", "kind": "step", "start": 1.25, "stop": None, "K": 1.0}]}
+    run = _three_storeys(["quiet", "fault", "again"], faults)
+    floors = list(run.meta["floors"])
+
+    def draw(case: str, folder: str) -> bytes:
+        (tmp_path / folder).mkdir(exist_ok=True)
+        return _time_history_figure(run, None, tmp_path / folder, floors, case, f"{case}.png").read_bytes()
+
+    plotting._TEMPLATES.clear()
+    kept = {c: draw(c, "kept") for c in ("quiet", "fault", "again")}  # one figure, filled three times
+    assert len(plotting._TEMPLATES) == 1
+    for case in ("quiet", "fault", "again"):
+        plotting._TEMPLATES.clear()
+        assert draw(case, case) == kept[case], case  # the same pixels as a figure of its own
+    assert kept["quiet"] != kept["again"]  # (the cases' data differ)
+
+
 def test_thesis_figures_3_7_to_3_16_are_numbered(tmp_path: Path, drawn) -> None:
     cases = [c[0] for c in THESIS_CASES]
     run = _three_storeys(cases, {})

@@ -52,6 +52,15 @@ def _open(folder: Path) -> Any:
     return CachedRun(open_run(folder))
 
 
+def _imports() -> None:
+    """What drawing needs (about half a second): imported before the first case's figures."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+    import pandas  # noqa: F401
+
+
 class FigurePool:
     """Two figure workers of one run (:mod:`decosim.figure_pool`).
 
@@ -168,6 +177,7 @@ class _Worker:
         try:
             for s in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(s, signal.SIG_IGN)
+            _imports()  # while the first case runs
             while True:
                 if self.inbox is not None and ((not self.complete and not self._left()) or self.inbox.poll()):
                     self._message()

@@ -7,17 +7,32 @@ those four samples of each pixel column (in time order), so every peak of the
 drawn line is a peak of the data and the picture is the same to the eye.
 :func:`save_figure` decimates every line of a figure whose x data increase
 (time histories; parametric curves such as a hysteresis loop are left whole)
-and writes the PNG with light compression.
+and writes the PNG with light compression. :func:`template` keeps a figure whose
+layout repeats (one time history per case) for the next drawing, which then
+only replaces the lines' data (:func:`refill`): creating the axes and their
+ticks is most of what a multi-panel figure costs.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["PNG_COMPRESS_LEVEL", "decimate_figure", "envelope", "save_figure"]
+__all__ = [
+    "PNG_COMPRESS_LEVEL",
+    "TEMPLATE_LIMIT",
+    "Template",
+    "decimate_figure",
+    "envelope",
+    "refill",
+    "save_figure",
+    "template",
+]
 
 #: zlib level of the PNG files (1: fastest; line figures stay small)
 PNG_COMPRESS_LEVEL = 1
@@ -112,11 +127,70 @@ def decimate_figure(fig: Any, dpi: float) -> int:
     return removed
 
 
-def save_figure(fig: Any, path: Path, dpi: float) -> Path:
-    """Decimate ``fig`` (:func:`decimate_figure`), write it as PNG at ``dpi`` and close it."""
+def save_figure(fig: Any, path: Path, dpi: float, close: bool = True) -> Path:
+    """Decimate ``fig`` (:func:`decimate_figure`), write it as PNG at ``dpi`` and close it.
+
+    ``close=False`` keeps a :func:`template`'s figure for its next drawing.
+    """
     import matplotlib.pyplot as plt
 
     decimate_figure(fig, dpi)
     fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
-    plt.close(fig)
+    if close:
+        plt.close(fig)
     return Path(path)
+
+
+#: figure layouts :func:`template` keeps per process (the least recently used goes first)
+TEMPLATE_LIMIT = 4
+
+
+@dataclass
+class Template:
+    """A drawn figure kept for the next drawing of the same layout.
+
+    ``lines`` maps a data column to the line that shows it; ``marks`` are the
+    artists of one drawing only (fault onsets), removed by :func:`refill`.
+    """
+
+    fig: Any
+    axes: Any
+    lines: dict[str, Any] = field(default_factory=dict)
+    marks: list[Any] = field(default_factory=list)
+
+
+_TEMPLATES: OrderedDict[Hashable, Template] = OrderedDict()
+
+
+def template(key: Hashable, make: Callable[[], Template]) -> tuple[Template, bool]:
+    """The kept figure of layout ``key``, or a new one from ``make()``; and whether it is new.
+
+    ``make`` builds the figure with :class:`matplotlib.figure.Figure` (not pyplot,
+    which would keep it open); the same ``key`` must always give the same axes,
+    labels and legends, so that only the data differ between drawings.
+    """
+    tpl = _TEMPLATES.get(key)
+    if tpl is not None:
+        _TEMPLATES.move_to_end(key)
+        return tpl, False
+    tpl = _TEMPLATES[key] = make()
+    while len(_TEMPLATES) > TEMPLATE_LIMIT:
+        _TEMPLATES.popitem(last=False)
+    return tpl, True
+
+
+def refill(tpl: Template, x: Any, columns: Mapping[str, Any]) -> None:
+    """Give every line of ``tpl`` its column's new data, drop the marks, rescale the axes.
+
+    The limits are those a new figure of the same data gets: each axes' data
+    limits are computed again from its lines (:meth:`~matplotlib.axes.Axes.relim`)
+    and autoscaled when drawn.
+    """
+    for name, line in tpl.lines.items():
+        line.set_data(x, columns[name])
+    for artist in tpl.marks:
+        artist.remove()
+    tpl.marks.clear()
+    for ax in np.atleast_1d(tpl.axes).ravel():
+        ax.relim()
+        ax.autoscale()

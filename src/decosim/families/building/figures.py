@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.ticker import MaxNLocator
 
-from decosim.families.plotting import save_figure
+from decosim.families.plotting import Template, refill, save_figure, template
 from decosim.family import FigureJob
 from decosim.records import G
 
@@ -73,10 +73,10 @@ def _read(run: Any, case: str, want: list[str]) -> pd.DataFrame:
     return read_columns(run, case, want)
 
 
-def _save(fig: Any, path: Path, **margins: float) -> Path:
+def _save(fig: Any, path: Path, close: bool = True, **margins: float) -> Path:
     # fixed margins: constrained/tight layout cost seconds per figure on a busy machine
     fig.subplots_adjust(**{"left": 0.12, "right": 0.97, "bottom": 0.09, "top": 0.9, **margins})
-    return save_figure(fig, path, dpi=100)
+    return save_figure(fig, path, dpi=100, close=close)
 
 
 def _slug(text: str) -> str:
@@ -124,11 +124,13 @@ def _fault_text(f: dict[str, Any]) -> str:
     return f"{f.get('target', '?')} {what} from {float(f['start']):g} s"
 
 
-def _mark_faults(axes: Any, faults: list[dict[str, Any]]) -> None:
-    """A dashed vertical line at each fault's start on every panel."""
-    for ax in np.atleast_1d(axes).ravel():
-        for f in faults:
-            ax.axvline(float(f["start"]), color="crimson", ls="--", lw=1.0, zorder=3)
+def _mark_faults(axes: Any, faults: list[dict[str, Any]]) -> list[Any]:
+    """A dashed vertical line at each fault's start on every panel (the lines drawn)."""
+    return [
+        ax.axvline(float(f["start"]), color="crimson", ls="--", lw=1.0, zorder=3)
+        for ax in np.atleast_1d(axes).ravel()
+        for f in faults
+    ]
 
 
 def draw_figures(
@@ -239,7 +241,11 @@ def _ground_figure(run: Any, case: str, out: Path) -> Path | None:
 def _time_history_figure(
     run: Any, metrics: pd.DataFrame | None, out: Path, floors: list[str], case: str, name: str
 ) -> Path:
-    """One case's time histories: ground, displacement, drift, damper force (and command if used)."""
+    """One case's time histories: ground, displacement, drift, damper force (and command if used).
+
+    Cases with the same panels and storeys share one figure (:func:`.plotting.template`):
+    only the lines' data, the fault marks and the title change from one to the next.
+    """
     n = len(floors)
     ground = "ground.value"
     shown = shown_storeys(n, metrics, case)
@@ -250,38 +256,57 @@ def _time_history_figure(
     df = _read(run, case, cols)
     has_u = any(f"{floors[s - 1]}.u" in df and np.any(df[f"{floors[s - 1]}.u"] != 0) for s in shown)
     panels = ["ground", "x", "drift", "f"] + (["u"] if has_u else [])
-    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 1.9 * len(panels) + 0.6), sharex=True)
     t = df["time"].to_numpy()
-    for ax, what in zip(axes, panels, strict=True):
-        if what == "ground":
-            if ground in df:
-                ax.plot(t, df[ground], lw=0.5, color="k")
-            ax.set_ylabel("ground acc.\n[m/s2]")
-        else:
-            scale, label = {
-                "x": (100.0, "displacement\nrel. ground [cm]"),
-                "drift": (100.0, "storey drift\n[cm]"),
-                "f": (1e-3, "damper force\n[kN]"),
-                "u": (1.0, "damper command\nu [V]"),
-            }[what]
-            for s in shown:
-                c = f"{floors[s - 1]}.{what}"
-                if c in df:
-                    lab = f"storey {s}" if what in ("drift", "f", "u") else f"floor {s}"
-                    ax.plot(t, df[c] * scale, lw=0.6, label=lab)
-            ax.set_ylabel(label)
-            ax.legend(loc="upper right", fontsize=7, ncol=min(len(shown), 6))
-        ax.grid(alpha=0.3)
-    _mark_faults(axes, faults)
-    axes[-1].set_xlabel("time [s]")
+    drawn: dict[str, list[tuple[str, str]]] = {"ground": [(ground, "")] if ground in df else []}
+    data = {ground: df[ground].to_numpy()} if ground in df else {}
+    for what in panels[1:]:
+        scale = _TH_PANELS[what][0]
+        drawn[what] = []
+        for s in shown:
+            c = f"{floors[s - 1]}.{what}"
+            if c in df:
+                drawn[what].append((c, f"storey {s}" if what in ("drift", "f", "u") else f"floor {s}"))
+                data[c] = df[c].to_numpy() * scale
+    height = 1.9 * len(panels) + 0.6
+
+    def make() -> Template:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(9, height))
+        tpl = Template(fig, fig.subplots(len(panels), 1, sharex=True))
+        for ax, what in zip(tpl.axes, panels, strict=True):
+            for c, lab in drawn[what]:
+                style = {"lw": 0.5, "color": "k"} if what == "ground" else {"lw": 0.6, "label": lab}
+                tpl.lines[c] = ax.plot(t, data[c], **style)[0]
+            ax.set_ylabel(_TH_PANELS[what][1])
+            if what != "ground":
+                ax.legend(loc="upper right", fontsize=7, ncol=min(len(shown), 6))
+            ax.grid(alpha=0.3)
+        tpl.axes[-1].set_xlabel("time [s]")
+        return tpl
+
+    key = ("time history", n, tuple(panels), tuple(shown), tuple(data))
+    tpl, new = template(key, make)
+    if not new:
+        refill(tpl, t, data)
+    tpl.marks += _mark_faults(tpl.axes, faults)
     which = "every storey" if len(shown) == n else f"storeys {', '.join(map(str, shown))} of {n}"
     title = f"{case}: time histories ({which})"
     if faults:
         title += "\nfault onset (dashed): " + "; ".join(_fault_text(f) for f in faults)
-    fig.suptitle(title, fontsize=11)
-    height = 1.9 * len(panels) + 0.6
+    tpl.fig.suptitle(title, fontsize=11)
     top = 1 - (0.75 if faults else 0.5) / height
-    return _save(fig, out / name, hspace=0.15, top=top, bottom=0.6 / height)
+    return _save(tpl.fig, out / name, close=False, hspace=0.15, top=top, bottom=0.6 / height)
+
+
+#: the time histories' panels: scale of the recorded value, axis label
+_TH_PANELS = {
+    "ground": (1.0, "ground acc.\n[m/s2]"),
+    "x": (100.0, "displacement\nrel. ground [cm]"),
+    "drift": (100.0, "storey drift\n[cm]"),
+    "f": (1e-3, "damper force\n[kN]"),
+    "u": (1.0, "damper command\nu [V]"),
+}
 
 
 def _envelopes_figure(metrics: pd.DataFrame, out: Path, n: int, cases: list[str]) -> Path:
