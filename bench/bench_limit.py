@@ -30,7 +30,10 @@ the best of ``--inner`` runs of each length). The
 **marginal cost per step** is (long - short) / (steps difference): the
 process start-up, FMU loading, designs and the run folder cancel, what is
 left is the per-step cost of the loop, the recorder and the per-step share of
-the metrics. It is reported per communication step and per FMU step, with
+the metrics. Beside it, the **cases' marginal cost**: the same difference of the
+cases' own seconds in the run's ``run.json`` (the supervised child stepping, the
+run's process receiving and writing the records), the loop without the metrics.
+It is reported per communication step and per FMU step, with
 the paired ratio decosim / bare (median over the repetitions of the ratio
 within one repetition, min-max beside it), by the wall clock and by CPU time
 (user + system of the process and its children; steadier when other jobs
@@ -50,6 +53,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import platform
 import resource
@@ -74,6 +78,8 @@ from decosim.records import RecordUnit
 from decosim.system import CaseSpec, load_system
 
 HERE = Path(__file__).resolve().parent
+#: wall and CPU time of the whole process; "loop": the cases' own seconds in run.json (decosim)
+CLOCKS = ("wall", "cpu", "loop")
 
 OSC_MO = """model Osc "Undamped oscillator"
   parameter Real w = 6.0 "Angular frequency";
@@ -285,6 +291,7 @@ def run_bare(exe: Path, plan_file: Path, steps: int) -> tuple[dict[str, float], 
     out = subprocess.run([str(exe), str(plan_file), str(steps)], check=True, capture_output=True, text=True)
     fields = dict(line.split(maxsplit=1) for line in out.stdout.splitlines())
     times = {"wall": float(fields["loop_s"]), "cpu": float(fields["loop_cpu_s"])}
+    times["loop"] = times["wall"]  # the host is its loop
     return times, np.array(fields["values"].split(), dtype=float)
 
 
@@ -306,11 +313,13 @@ def run_decosim(system_file: Path, case: str | None, stop: float, tmp: Path) -> 
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    shutil.rmtree(out, ignore_errors=True)
     if proc.returncode != 0:
         raise SystemExit(f"decosim run {system_file.name} failed:\n{proc.stderr[-2000:]}")
+    info = json.loads((out / "run.json").read_text())
+    shutil.rmtree(out, ignore_errors=True)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"wall": wall, "cpu": cpu}
+    loop = sum(float(c["seconds"]) for c in info["cases"].values())  # the cases alone, as run.json says
+    return {"wall": wall, "cpu": cpu, "loop": loop}
 
 
 def _us(x: float) -> str:
@@ -329,20 +338,23 @@ def table(rows: list[dict[str, Any]], header: dict[str, str], clock: str) -> str
         f"{header['load_before']}, after {header['load_after']}; {header['repeat']} repetitions "
         f"(decosim: best of {header['inner']} runs of each length in each); "
         f"clock: {clock}. Marginal cost = (long run - short run) / (steps difference), medians over the "
-        "repetitions; bare: the C host's loop, decosim: the whole `decosim run` process; ratios: median "
+        "repetitions; bare: the C host's loop, decosim: the whole `decosim run` process, cases: the "
+        "cases' own seconds in its run.json (stepping, recording, supervision; wall clock); ratios: median "
         "(min-max) of the paired ratios decosim / bare; max diff: largest difference between the last "
         "output values of the bare host and of decosim's native engine.",
         "",
         "| system | FMUs | steps short / long | bare µs/step | decosim µs/step | bare µs/FMU step "
-        f"| decosim µs/FMU step | decosim / bare | same, {other} clock | max diff |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        f"| decosim µs/FMU step | decosim / bare | same, {other} clock | cases µs/step | cases / bare "
+        "| max diff |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
         bare, deco = statistics.median(r["bare"][clock]), statistics.median(r["decosim"][clock])
+        loop = statistics.median(r["decosim"]["loop"])
         out.append(
             f"| {r['name']} | {r['fmus']} | {r['short']} / {r['long']} | {_us(bare)} | {_us(deco)} "
             f"| {_us(bare / r['fmus'])} | {_us(deco / r['fmus'])} | {_ratio(r['ratio'][clock])} "
-            f"| {_ratio(r['ratio'][other])} | {r['diff']:.2g} |"
+            f"| {_ratio(r['ratio'][other])} | {_us(loop)} | {_ratio(r['ratio']['loop'])} | {r['diff']:.2g} |"
         )
     return "\n".join(out) + "\n"
 
@@ -367,7 +379,7 @@ def prepare_rows(
         rows.append(
             {"name": label, "fmus": n_fmus, "short": n_short, "long": n_long, "path": path, "diff": diff}
             | {"case": case, "plan": plan_file, "stops": (short, long)}
-            | {key: {"wall": [], "cpu": []} for key in ("bare", "decosim", "ratio")}
+            | {key: {c: [] for c in CLOCKS} for key in ("bare", "decosim", "ratio")}
         )
     return rows
 
@@ -391,13 +403,13 @@ def measure(rows: list[dict], exe: Path, tmp: Path, repeat: int, inner: int) -> 
                                 t[c]
                                 for t in (run_decosim(r["path"], r["case"], stop, tmp) for _ in range(inner))
                             )
-                            for c in ("wall", "cpu")
+                            for c in CLOCKS
                         }
                         for stop in r["stops"][::-1]
                     )
                     print(f"  decosim {r['name']}: long {t_long}, short {t_short}", flush=True)
-                got[what] = {c: (t_long[c] - t_short[c]) / d for c in ("wall", "cpu")}
-            for c in ("wall", "cpu"):
+                got[what] = {c: (t_long[c] - t_short[c]) / d for c in CLOCKS}
+            for c in CLOCKS:
                 r["bare"][c].append(got["bare"][c])
                 r["decosim"][c].append(got["decosim"][c])
                 r["ratio"][c].append(got["decosim"][c] / got["bare"][c])
