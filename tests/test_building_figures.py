@@ -51,7 +51,10 @@ def _three_storeys(cases: list[str], faults: dict[str, list[dict]]) -> FrameRun:
 
 @pytest.fixture
 def drawn(monkeypatch: pytest.MonkeyPatch):
-    """Every vertical line, plot label and title the figures draw."""
+    """Every vertical line, plot label and title the figures draw (on new figures: none kept)."""
+    from decosim.families import plotting
+
+    monkeypatch.setattr(plotting, "_TEMPLATES", type(plotting._TEMPLATES)())
     seen: dict[str, list] = {"vlines": [], "labels": [], "titles": []}
     real_v, real_p, real_t = (
         matplotlib.axes.Axes.axvline,

@@ -44,11 +44,13 @@ class FigureJob(NamedTuple):
 
     ``draw()`` writes the figure and returns its path (None: nothing to draw).
     Jobs are independent of each other, so a run may draw them in any process
-    that holds the same run data (:mod:`decosim.figure_pool`).
+    that holds the same run data (:mod:`decosim.figure_pool`, which starts the
+    heaviest first: ``weight`` is a job's cost relative to a one-panel figure).
     """
 
     name: str
     draw: Callable[[], Path | None]
+    weight: float = 1.0
 
 
 class Family(Protocol):

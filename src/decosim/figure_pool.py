@@ -9,8 +9,9 @@ while the run goes on:
   soon as that case's file is complete, while the next case runs;
 - once the metrics are known the run sends them to the worker, which forks a
   **second worker**; the two take the remaining jobs (``rest_jobs``, and any case
-  figures still waiting) one at a time from a shared counter, so neither idles
-  while the other has several left.
+  figures still waiting) one at a time from a shared counter, heaviest first
+  (:attr:`~decosim.family.FigureJob.weight`), so neither idles while the other
+  has several left.
 
 Each job writes one PNG into the run's staging folder, as a serial draw would.
 The workers report every job (its path, or the exception it raised, re-raised in
@@ -42,6 +43,17 @@ def start(family: Any, folder: Path, staging: Path) -> FigurePool | None:
     if not (hasattr(os, "fork") and hasattr(family, "case_jobs") and hasattr(family, "rest_jobs")):
         return None
     return FigurePool(family, Path(folder), Path(staging))
+
+
+def _ranked(rest: list[Any]) -> list[int]:
+    """The order in which the rest jobs are taken: heaviest first, ties in their order."""
+    return sorted(range(len(rest)), key=lambda i: -float(rest[i].weight))
+
+
+def _shown(n_case: int, ranked: list[int]) -> list[int]:
+    """Job indices in the family's order: the case jobs, then the rest as ``rest_jobs`` lists them."""
+    where = {j: n_case + k for k, j in enumerate(ranked)}
+    return list(range(n_case)) + [where[j] for j in range(len(ranked))]
 
 
 def _open(folder: Path) -> Any:
@@ -111,6 +123,7 @@ class FigurePool:
             self._to_worker.send(("rest", metrics))
         done: dict[int, tuple[str, Any, BaseException | None]] = {}
         total: int | None = None
+        shown: list[int] = []  # the job indices in the family's order
         open_ = list(self._results)
         while open_:
             for conn in mpc.wait(open_):
@@ -120,7 +133,7 @@ class FigurePool:
                     open_.remove(conn)
                     continue
                 if msg[0] == "total":
-                    total = msg[1]
+                    total, shown = msg[1], msg[2]
                 elif msg[0] == "job":
                     _, index, name, path, error = msg
                     done[index] = (name, path, error)
@@ -128,24 +141,25 @@ class FigurePool:
                         progress(name)
         self.close()
         if total is None or len(done) < total:  # a worker died: draw what it did not report
-            jobs = self._jobs(metrics)
+            jobs, shown = self._jobs(metrics)
             for index, job in enumerate(jobs):
                 if index not in done:
                     if progress is not None:
                         progress(job.name)
                     done[index] = (job.name, job.draw(), None)
-            total = len(jobs)
-        for index in range(total):
+        for index in shown:
             error = done[index][2]
             if error is not None:
                 raise error
-        return [Path(done[i][1]) for i in range(total) if done[i][1] is not None]
+        return [Path(done[i][1]) for i in shown if done[i][1] is not None]
 
-    def _jobs(self, metrics: Any) -> list[Any]:
-        """Every job, as the workers list them: the cases' in their order, then the rest."""
+    def _jobs(self, metrics: Any) -> tuple[list[Any], list[int]]:
+        """Every job as the workers take them, and their indices in the family's order."""
         run = _open(self.folder)
         jobs = [job for case in self._cases for job in self.family.case_jobs(run, case, self.staging)]
-        return jobs + list(self.family.rest_jobs(run, metrics, self.staging))
+        rest = list(self.family.rest_jobs(run, metrics, self.staging))
+        ranked = _ranked(rest)
+        return jobs + [rest[i] for i in ranked], _shown(len(jobs), ranked)
 
     def close(self) -> None:
         """Stop the workers (killed if still running) and collect them."""
@@ -221,11 +235,14 @@ class _Worker:
         if msg[0] == "case":
             self.jobs += self.family.case_jobs(run, msg[1], self.staging)
             return
-        self.jobs += self.family.rest_jobs(run, msg[1], self.staging)
+        rest = list(self.family.rest_jobs(run, msg[1], self.staging))
+        ranked = _ranked(rest)
+        shown = _shown(len(self.jobs), ranked)
+        self.jobs += [rest[i] for i in ranked]
         self.complete = True
         self.inbox.close()
         self.inbox = None
-        self.out.send(("total", len(self.jobs)))
+        self.out.send(("total", len(self.jobs), shown))
         if len(self.jobs) - self.counter.value > 1:
             self._fork_second()
         else:

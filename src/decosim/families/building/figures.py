@@ -193,12 +193,12 @@ def rest_jobs(run: Any, metrics: pd.DataFrame | None, out: Path) -> list[FigureJ
     jobs += _thesis_jobs(run, metrics, out, floors, cases)
     if metrics is None or metrics.empty:
         return jobs
-    jobs.append(FigureJob("envelopes.png", functools.partial(_envelopes_figure, metrics, out, n, cases)))
+    jobs.append(FigureJob("envelopes.png", functools.partial(_envelopes_figure, metrics, out, n, cases), 2))
     hcases = [c for c in ("passive", "passive-on", "semi-active") if c in cases]
     hcases += [c for c in cases if c not in _BASE][:1]
     if hcases:
         draw = functools.partial(_hysteresis_figure, run, metrics, out, floors, cases, hcases)
-        jobs.append(FigureJob("hysteresis.png", draw))
+        jobs.append(FigureJob("hysteresis.png", draw, 2 * len(hcases)))
     ctrls = {
         str(d["plant"]): (name, float(d["beta"]))
         for name, d in (run.designs or {}).items()
@@ -209,7 +209,7 @@ def rest_jobs(run: Any, metrics: pd.DataFrame | None, out: Path) -> list[FigureJ
     )
     if ctrls and scase is not None:
         draw = functools.partial(_sliding_figure, run, metrics, out, floors, cases, scase, ctrls)
-        jobs.append(FigureJob("sliding.png", draw))
+        jobs.append(FigureJob("sliding.png", draw, 3))
     return jobs
 
 
@@ -217,7 +217,8 @@ def _time_history_job(
     run: Any, metrics: pd.DataFrame | None, out: Path, floors: list[str], cases: list[str], case: str
 ) -> FigureJob:
     name = f"time_history_{cases.index(case):02d}_{_slug(case)}.png"
-    return FigureJob(name, functools.partial(_time_history_figure, run, metrics, out, floors, case, name))
+    draw = functools.partial(_time_history_figure, run, metrics, out, floors, case, name)
+    return FigureJob(name, draw, 3)  # five panels
 
 
 def _ground_figure(run: Any, case: str, out: Path) -> Path | None:
