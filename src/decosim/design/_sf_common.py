@@ -201,6 +201,56 @@ def _lmi_3_38(
     )
 
 
+def _lmi_3_38_stack(
+    P: np.ndarray,
+    N: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    Gamma: np.ndarray,
+    YtY: np.ndarray,
+    eps: np.ndarray,
+) -> np.ndarray:
+    """Eq. 3-38 / 3-46 evaluated numerically for a stack of blocks at once.
+
+    The same printed layout as :func:`_lmi_3_38`,
+
+    ``[[P A^T + A P + N^T B^T + B N + Y^T Y, Gamma, P], [Gamma^T, -I, 0], [P, 0, -eps I]]``
+
+    (reading R3.4: the (2,2) block is ``-I``), written into one array by block.
+
+    Parameters
+    ----------
+    P, N, A, B, Gamma, YtY : ndarray
+        Stacks ``(..., n, n)``, ``(..., m, n)``, ``(..., n, n)``, ``(..., n, m)``,
+        ``(..., n, g)``, ``(..., n, n)`` whose leading axes broadcast together.
+    eps : ndarray
+        ``(...)``, broadcasting with the leading axes of the matrices.
+
+    Returns
+    -------
+    ndarray
+        ``(..., 2n + g, 2n + g)``; with ``g == 0`` the middle block row and column
+        are absent, as in :func:`_lmi_3_38`.
+    """
+
+    def tr(X: np.ndarray) -> np.ndarray:
+        return np.swapaxes(X, -1, -2)
+
+    n, g = P.shape[-1], Gamma.shape[-1]
+    lead = np.broadcast_shapes(*(X.shape[:-2] for X in (P, N, A, B, Gamma, YtY)), np.shape(eps))
+    k = 2 * n + g
+    M = np.zeros((*lead, k, k))
+    r1, r2, r3 = slice(0, n), slice(n, n + g), slice(n + g, k)
+    M[..., r1, r1] = P @ tr(A) + A @ P + tr(N) @ tr(B) + B @ N + YtY
+    M[..., r1, r2] = Gamma
+    M[..., r1, r3] = P
+    M[..., r2, r1] = tr(Gamma)
+    M[..., r2, r2] = -np.eye(g)
+    M[..., r3, r1] = P
+    M[..., r3, r3] = -np.asarray(eps)[..., None, None] * np.eye(n)
+    return M
+
+
 def _lmi_3_39(
     N: cp.Expression, kN: cp.Expression, n: int, m: int, bmat: Callable[..., Any] = cp.bmat
 ) -> cp.Expression:

@@ -29,6 +29,7 @@ from decosim.design._sf_common import (
     _READINGS_ONE_SHOT,
     _gammas,
     _lmi_3_38,
+    _lmi_3_38_stack,
     _lmi_3_39,
     _lmi_3_40,
     _opt_value,
@@ -180,8 +181,9 @@ def _solve_stacked(alg, subs, gam, Qs, conditioned, margin, solver_options):
        each copy.  Only distinct blocks are kept.
     2. Each block (Eq. 3-46, 3-47, 3-48 of one subsystem, or ``P > 0`` for
        Alg. 3-3) is evaluated from its printed layout numerically as an exact
-       affine map of ``(svec P_i, vec N_i, eps, kN, kP)`` (:func:`_affine_map`,
-       which also checks symmetry).
+       affine map of ``(svec P_i, vec N_i, eps, kN, kP)``, with a symmetry
+       check: the 3-46 blocks of one shape all at once (:func:`_affine_3_46`),
+       the shape-only ones once per shape (:func:`_affine_map`).
     3. Every block is one PSD cone of one sparse conic problem handed to
        Clarabel directly (:func:`decosim.design._conic.solve_blocks`): no
        expression trees to compile, no chordal decomposition to undo.
@@ -275,12 +277,20 @@ def _affine_blocks(
 
     Returns ``(name, F, f, k, u)``: the block is ``vec^-1(F @ [z_u; scalars] + f)
     >= margin I`` (Eq. 3-46 negated, then 3-47 negated and 3-48, or ``P > 0``).
+    The 3-46 blocks come from :func:`_affine_3_46` (all blocks of one shape at
+    once); the others depend on the shapes only and are evaluated once per shape.
     """
+    by_shape: dict[tuple[int, int, int], list[int]] = {}
+    for u, idx in enumerate(uniq):
+        by_shape.setdefault((subs[idx].n, subs[idx].m, gam[idx][0].shape[1]), []).append(u)
+    l346: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
+    for (n, m, g), us in by_shape.items():
+        F, f = _affine_3_46([uniq[u] for u in us], subs, gam, Qs, n, m, g, n_s)
+        l346.update((u, (F[i], f[i], 2 * n + g)) for i, u in enumerate(us))
     shape_cache: dict[tuple[int, int, str], tuple[np.ndarray, np.ndarray, int]] = {}
     blocks: list[tuple[str, np.ndarray, np.ndarray, int, int]] = []
     for u, idx in enumerate(uniq):
-        s, (G, _, _), Q = subs[idx], gam[idx], Qs[idx]
-        n, m, g = s.n, s.m, G.shape[1]
+        n, m = subs[idx].n, subs[idx].m
         npp = n * (n + 1) // 2
         nz = npp + m * n
 
@@ -290,11 +300,7 @@ def _affine_blocks(
         def N_of(v, n=n, m=m, npp=npp, nz=nz):
             return v[npp:nz].reshape(m, n)
 
-        def l346(v, s=s, G=G, Q=Q, n=n, g=g, nz=nz):
-            return -_lmi_3_38(P_of(v), N_of(v), s.A, s.B, G, Q, v[nz], n, g, bmat=_np_bmat)
-
-        F, f, k = _affine_map(l346, nz + n_s, f"Eq. 3-46 [subsystem {s.name}]")
-        blocks.append(("3-46", F, f, k, u))
+        blocks.append(("3-46", *l346[u], u))
         if conditioned:
             others = [
                 ("3-47", lambda v, n=n, m=m, nz=nz: -_lmi_3_39(N_of(v), v[nz + 1], n, m, _np_bmat)),
@@ -309,6 +315,64 @@ def _affine_blocks(
             F, f, k = shape_cache[ck]
             blocks.append((name, F, f, k, u))
     return blocks
+
+
+def _affine_3_46(
+    idxs: Sequence[int],
+    subs: Sequence[SubsystemModel],
+    gam: Sequence[tuple],
+    Qs: Sequence[np.ndarray],
+    n: int,
+    m: int,
+    g: int,
+    n_s: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The affine maps of the negated Eq. 3-46 blocks of subsystems ``idxs`` (all of shape ``n, m, g``).
+
+    The printed layout of Eq. 3-38/3-46 (:func:`~decosim.design._sf_common._lmi_3_38_stack`,
+    the same layout as ``_lmi_3_38``) is evaluated once for every block and every
+    point ``0, e_1, ..., e_nv`` of ``v = (svec P_i, vec N_i, eps, kN, kP)``, which
+    is what :func:`_affine_map` does one block at a time.  Returns ``F``
+    ``(blocks, k*k, nv)`` and ``f`` ``(blocks, k*k)`` with ``vec(-M_b(v)) = F_b v + f_b``
+    (column-major ``vec``); a coefficient matrix that is not symmetric is a
+    :class:`ConfigError` naming the subsystem.
+    """
+    npp = n * (n + 1) // 2
+    nz = npp + m * n
+    nv = nz + n_s
+    V = np.vstack([np.zeros(nv), np.eye(nv)])  # the points 0, e_1, ..., e_nv
+    r, c = _triu(n)
+    Pv = np.zeros((nv + 1, n, n))
+    Pv[:, r, c] = V[:, :npp]
+    Pv[:, c, r] = V[:, :npp]
+    Nv = V[:, npp:nz].reshape(nv + 1, m, n)
+
+    def stack(mats: Sequence[np.ndarray]) -> np.ndarray:
+        return np.stack(mats)[:, None]  # (blocks, 1, rows, cols): broadcast over the points
+
+    M = -_lmi_3_38_stack(
+        Pv,
+        Nv,
+        stack([subs[i].A for i in idxs]),
+        stack([subs[i].B for i in idxs]),
+        stack([gam[i][0] for i in idxs]),
+        stack([Qs[i] for i in idxs]),
+        V[:, nz],
+    )  # (blocks, nv + 1, k, k)
+    M0 = M[:, 0]
+    Mc = M[:, 1:] - M0[:, None]
+
+    def asym(X: np.ndarray, scale: np.ndarray) -> np.ndarray:
+        return np.abs(X - np.swapaxes(X, -1, -2)).max(axis=(-2, -1)) > 1e-12 * scale
+
+    bad = asym(Mc, 1.0 + np.abs(Mc).max(axis=(-2, -1))).any(axis=1)
+    bad |= asym(M0, 1.0 + np.abs(M0).max(axis=(-2, -1)))
+    if bad.any():
+        name = subs[idxs[int(np.argmax(bad))]].name
+        raise ConfigError(f"LMI block Eq. 3-46 [subsystem {name}] is not symmetric")
+    nb, k = len(idxs), 2 * n + g
+    F = np.ascontiguousarray(np.swapaxes(np.swapaxes(Mc, -1, -2).reshape(nb, nv, k * k), 1, 2))
+    return F, np.swapaxes(M0, -1, -2).reshape(nb, k * k)
 
 
 def _one_shot_unknown(
