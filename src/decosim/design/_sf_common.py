@@ -10,7 +10,6 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
 from decosim.design._lmi import (
@@ -18,6 +17,7 @@ from decosim.design._lmi import (
     lmi_gt,
     lmi_lt,
 )
+from decosim.design.lazy import cvxpy as cp
 from decosim.design.model import SubsystemModel
 from decosim.errors import ConfigError
 
@@ -178,13 +178,15 @@ def _lmi_3_38(
     eps: cp.Expression,
     n: int,
     g: int,
-    bmat: Callable[[list[list[Any]]], Any] = cp.bmat,
+    bmat: Callable[[list[list[Any]]], Any] | None = None,
 ) -> cp.Expression:
     """Eq. 3-38 (and 3-46 / 3-67 with aggregate matrices, reading R3.4).
 
     With an empty unmatched channel (``g == 0``) the middle row and column vanish.
-    ``bmat=np.block`` evaluates the same printed layout numerically.
+    ``bmat`` defaults to ``cp.bmat``; ``bmat=np.block`` evaluates the same printed
+    layout numerically.
     """
+    bmat = cp.bmat if bmat is None else bmat
     if g == 0:
         return bmat(
             [
@@ -252,16 +254,18 @@ def _lmi_3_38_stack(
 
 
 def _lmi_3_39(
-    N: cp.Expression, kN: cp.Expression, n: int, m: int, bmat: Callable[..., Any] = cp.bmat
+    N: cp.Expression, kN: cp.Expression, n: int, m: int, bmat: Callable[..., Any] | None = None
 ) -> cp.Expression:
-    """Eq. 3-39 / 3-47 / 3-68: ``[[-kN I, N^T], [N, -I]] < 0``, i.e. ``N^T N < kN I``."""
+    """Eq. 3-39 / 3-47 / 3-68: ``[[-kN I, N^T], [N, -I]] < 0``, ``N^T N < kN I`` (default ``cp.bmat``)."""
+    bmat = cp.bmat if bmat is None else bmat
     return bmat([[-kN * np.eye(n), N.T], [N, -np.eye(m)]])
 
 
 def _lmi_3_40(
-    P: cp.Expression, kP: cp.Expression, n: int, bmat: Callable[..., Any] = cp.bmat
+    P: cp.Expression, kP: cp.Expression, n: int, bmat: Callable[..., Any] | None = None
 ) -> cp.Expression:
-    """Eq. 3-40 / 3-48 / 3-69: ``[[P, I], [I, kP I]] > 0``, i.e. ``P > I/kP`` (R3.5)."""
+    """Eq. 3-40 / 3-48 / 3-69: ``[[P, I], [I, kP I]] > 0``, i.e. ``P > I/kP`` (R3.5; default ``cp.bmat``)."""
+    bmat = cp.bmat if bmat is None else bmat
     return bmat([[P, np.eye(n)], [np.eye(n), kP * np.eye(n)]])
 
 

@@ -12,7 +12,6 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
 from decosim.design._blocks import aggregate_YtY, block_diag, offsets
@@ -35,6 +34,7 @@ from decosim.design._sf_common import (
     _opt_value,
     _warn_diverging,
 )
+from decosim.design.lazy import cvxpy as cp
 from decosim.design.model import SubsystemModel
 from decosim.design.model import check_subsystems as _check_subsystems
 from decosim.errors import ConfigError, LmiInfeasibleError

@@ -8,7 +8,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
 from decosim.design._blocks import aggregate_YtY, block_diag, offsets
@@ -29,6 +28,7 @@ from decosim.design._sf_common import (
     _warn_diverging,
     sliding_gamma,
 )
+from decosim.design.lazy import cvxpy as cp
 from decosim.design.model import InterconnectedModel, SubsystemModel
 from decosim.design.model import check_subsystems as _check_subsystems
 from decosim.errors import ConfigError
