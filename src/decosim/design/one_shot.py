@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from decosim.design._blocks import aggregate_YtY, block_diag, offsets
+from decosim.design._blocks import aggregate_YtY, block_diag, diagonal_YtY, offsets
 from decosim.design._conic import AffineBlock, solve_blocks
 from decosim.design._lmi import (
     DEFAULT_MARGIN,
@@ -441,7 +441,7 @@ def _one_shot_unknown(
             info={
                 **shared,
                 "Gamma": gam[i][0],
-                "YtY": YtY[ro[i] : ro[i + 1], ro[i] : ro[i + 1]],
+                "YtY": YtY[ro[i] : ro[i + 1], ro[i] : ro[i + 1]] if Qs is None else Qs[i],
                 "alpha": 1.0 / np.sqrt(obj["eps"]) if obj["eps"] > 0 else float("inf"),
                 "diverging": diverging,
                 "readings": _READINGS_ONE_SHOT,
@@ -453,13 +453,18 @@ def _one_shot_unknown(
 
 def _tuning_blocks(
     subs: Sequence[SubsystemModel], Y: Any, ro: np.ndarray, formulation: str
-) -> tuple[np.ndarray, list[np.ndarray] | None, str]:
+) -> tuple[np.ndarray | None, list[np.ndarray] | None, str]:
     """The aggregate ``Y^T Y``, its diagonal blocks and the formulation to use.
 
     The blocks are ``None`` when ``Y^T Y`` couples subsystems; ``"auto"`` is
     resolved, and a blockwise form with such a ``Y`` is a :class:`ConfigError`.
+    The aggregate (dense, ``sum n_i`` square) is ``None`` when ``Y`` is given per
+    subsystem and the formulation is not ``"full"``: only its blocks are needed.
     """
     ntot = int(ro[-1])
+    blocks = diagonal_YtY(subs, Y, "last_state")
+    if blocks is not None and formulation != "full":  # the blocks of the symmetrised aggregate
+        return None, [0.5 * (Q + Q.T) for Q in blocks], "stacked" if formulation == "auto" else formulation
     YtY = aggregate_YtY(subs, Y, "last_state")
     if YtY.shape != (ntot, ntot):
         raise ConfigError(f"Y^T Y must be {ntot} x {ntot}, got {YtY.shape}")
