@@ -13,6 +13,7 @@ import pytest
 from decosim.design._sf_common import _lmi_3_38, sliding_gamma
 from decosim.design.model import SubsystemModel
 from decosim.design.one_shot import _affine_3_46, _affine_blocks, _affine_map, _np_bmat, _unsvec
+from decosim.design.state_feedback import alg_3_4
 from decosim.errors import ConfigError
 
 
@@ -77,3 +78,20 @@ def test_batched_3_46_names_a_subsystem_with_an_asymmetric_block():
     same = [2, 4]  # the (3, 2, 5) subsystems
     with pytest.raises(ConfigError, match=r"Eq\. 3-46 \[subsystem s4\] is not symmetric"):
         _affine_3_46(same, subs, gam, Qs, 3, 2, 5, 3)
+
+
+def test_stacked_design_uses_each_subsystems_Y():
+    """Per-subsystem ``Y_i`` give the blocks ``Y_i^T Y_i``; the default picks the last state (3.4.3)."""
+    rng = np.random.default_rng(11)
+    shapes = [(2, 1), (3, 2), (2, 1)]
+    A = [-2 * np.eye(n) + 0.3 * rng.standard_normal((n, n)) for n, _ in shapes]
+    subs = [SubsystemModel(f"s{i}", A[i], rng.standard_normal((n, m))) for i, (n, m) in enumerate(shapes)]
+    Ys = [rng.standard_normal((2, s.n)) for s in subs]
+    res = alg_3_4(subs, Y=Ys)
+    assert res[0].info["formulation"] == "stacked"
+    for r, Yi in zip(res, Ys, strict=True):
+        np.testing.assert_allclose(r.info["YtY"], Yi.T @ Yi, rtol=0, atol=1e-15)
+    for r, s in zip(alg_3_4(subs), subs, strict=True):
+        last = np.zeros((s.n, s.n))
+        last[-1, -1] = 1.0
+        np.testing.assert_array_equal(r.info["YtY"], last)
