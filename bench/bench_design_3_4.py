@@ -9,15 +9,22 @@ all different (every block distinct), which is the honest worst case, and a
 tapered building (``decosim new building --profile tapered``: stiffness and
 damping falling linearly to half at the top, every storey different).
 
+The ``3-4 MB`` column is the peak resident set size (``VmHWM``) of a fresh
+Python process that imports decosim, builds the subsystems and runs Algorithm 3-4
+once (``--no-rss`` skips it).
+
 Usage::
 
-    python bench/bench_design_3_4.py --sizes 100 300 1000 [--naive-up-to 30]
+    python bench/bench_design_3_4.py --sizes 100 300 1000 [--naive-up-to 30] [--no-rss]
 """
 
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -63,6 +70,34 @@ def tapered(n_floors: int) -> list[SubsystemModel]:
     return subs
 
 
+def subsystems(n_floors: int, kind: str) -> list[SubsystemModel]:
+    """The ``identical``, ``distinct`` or ``tapered`` building of ``n_floors`` floors."""
+    if kind == "tapered":
+        return tapered(n_floors)
+    return building(n_floors, kind == "distinct")
+
+
+_PEAK_RSS = """
+import resource, sys
+sys.path.insert(0, {here!r})
+from bench_design_3_4 import subsystems
+from decosim.design.state_feedback import alg_3_4
+alg_3_4(subsystems({n}, {kind!r}))
+try:  # this process's own high-water mark (ru_maxrss also counts the parent it was forked from)
+    with open("/proc/self/status") as fh:
+        print(next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:")) / 1024)
+except OSError:  # not Linux: ru_maxrss is in bytes (macOS)
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
+"""
+
+
+def peak_rss_mb(n_floors: int, kind: str) -> float:
+    """Peak RSS in MB of a fresh process running Algorithm 3-4 on one building (imports included)."""
+    code = _PEAK_RSS.format(here=str(Path(__file__).resolve().parent), n=n_floors, kind=kind)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.split()[-1])
+
+
 def timed(fn, *args, **kwargs):
     t0 = time.perf_counter()
     out = fn(*args, **kwargs)
@@ -79,19 +114,20 @@ def main(argv: list[str] | None = None) -> None:
         default=30,
         help="also time the naive printed-matrix formulation for N up to this size",
     )
+    parser.add_argument("--no-rss", action="store_true", help="skip the peak-RSS column (a process a row)")
     args = parser.parse_args(argv)
 
-    kinds = [("identical", False)] + ([] if args.no_distinct else [("distinct", True), ("tapered", None)])
+    kinds = ["identical"] + ([] if args.no_distinct else ["distinct", "tapered"])
     header = (
         f"{'floors':>6} {'kind':>9} {'one-shot s':>10} {'blocks':>6} {'per-sub s':>9} "
-        f"{'naive s':>8} {'eps+kN+kP':>12} {'max Re eig':>10}"
+        f"{'naive s':>8} {'eps+kN+kP':>12} {'max Re eig':>10} {'3-4 MB':>7}"
     )
     print("Algorithm 3-4 (one shot, fast exact formulation) vs Algorithm 3-2 (per subsystem)")
     print(header)
     print("-" * len(header))
     for n in args.sizes:
-        for kind, distinct in kinds:
-            subs = tapered(n) if distinct is None else building(n, distinct)
+        for kind in kinds:
+            subs = subsystems(n, kind)
             t_one, res = timed(alg_3_4, subs)
             t_per, _ = timed(alg_3_2, subs, Y=Y_VELOCITY)
             naive = "-"
@@ -104,9 +140,10 @@ def main(argv: list[str] | None = None) -> None:
                     naive += "!"  # objective mismatch (should not happen)
             obj = sum(res[0].objective.values())
             worst = float(np.max(res[0].info["closed_loop_eigs_full"].real))
+            rss = "-" if args.no_rss else f"{peak_rss_mb(n, kind):7.0f}"
             print(
                 f"{n:6d} {kind:>9} {t_one:10.3f} {res[0].info['distinct_blocks']:6d} "
-                f"{t_per:9.3f} {naive:>8} {obj:12.6f} {worst:10.4f}"
+                f"{t_per:9.3f} {naive:>8} {obj:12.6f} {worst:10.4f} {rss:>7}"
             )
 
 
