@@ -86,21 +86,32 @@ def _settings(options: Mapping[str, Any]) -> Any:
 
 
 def _assemble(blocks: Sequence[AffineBlock], margin: float) -> tuple[Any, np.ndarray, list[int]]:
-    """Clarabel's ``A`` (csc) and ``b`` of every block, and the cone sizes."""
-    rows, cols, vals, b = [], [], [], []
-    r0 = 0
-    for blk in blocks:
-        a, t, scale = _svec_rows(blk.k)
-        Fs = scale[:, None] * 0.5 * (blk.F[a] + blk.F[t])
-        eye = (a % (blk.k + 1) == 0).astype(float)  # vec(I) at the svec positions
-        rr, cc = np.nonzero(Fs)
-        rows.append(r0 + rr)
-        cols.append(blk.cols[cc])
-        vals.append(-Fs[rr, cc])
-        b.append(scale * (0.5 * (blk.f[a] + blk.f[t]) - margin * eye))
-        r0 += a.size
+    """Clarabel's ``A`` (csc) and ``b`` of every block, and the cone sizes.
+
+    Block ``j`` owns rows ``r_j ... r_j + k_j (k_j + 1) / 2`` (in the order given);
+    blocks of the same size and variable count are scaled all at once.
+    """
+    sizes = [blk.k for blk in blocks]
+    r0 = np.concatenate([[0], np.cumsum([k * (k + 1) // 2 for k in sizes])])
+    groups: dict[tuple[int, int], list[int]] = {}
+    for j, blk in enumerate(blocks):
+        groups.setdefault((blk.k, blk.cols.size), []).append(j)
+    rows, cols, vals = [], [], []
+    b = np.empty(int(r0[-1]))
+    for (k, _), idx in groups.items():
+        a, t, scale = _svec_rows(k)
+        F = np.stack([blocks[j].F for j in idx])
+        f = np.stack([blocks[j].f for j in idx])
+        Fs = scale[:, None] * 0.5 * (F[:, a] + F[:, t])
+        eye = (a % (k + 1) == 0).astype(float)  # vec(I) at the svec positions
+        bi, rr, cc = np.nonzero(Fs)
+        rows.append(r0[idx][bi] + rr)
+        cols.append(np.stack([blocks[j].cols for j in idx])[bi, cc])
+        vals.append(-Fs[bi, rr, cc])
+        at = (r0[idx][:, None] + np.arange(a.size)).ravel()
+        b[at] = (scale * (0.5 * (f[:, a] + f[:, t]) - margin * eye)).ravel()
     A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))))
-    return A, np.concatenate(b), [blk.k for blk in blocks]
+    return A, b, sizes
 
 
 def block_margins(blocks: Sequence[AffineBlock], x: np.ndarray) -> np.ndarray:
