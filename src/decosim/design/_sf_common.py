@@ -10,7 +10,6 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
 from decosim.design._lmi import (
@@ -18,6 +17,7 @@ from decosim.design._lmi import (
     lmi_gt,
     lmi_lt,
 )
+from decosim.design.lazy import cvxpy as cp
 from decosim.design.model import SubsystemModel
 from decosim.errors import ConfigError
 
@@ -178,13 +178,15 @@ def _lmi_3_38(
     eps: cp.Expression,
     n: int,
     g: int,
-    bmat: Callable[[list[list[Any]]], Any] = cp.bmat,
+    bmat: Callable[[list[list[Any]]], Any] | None = None,
 ) -> cp.Expression:
     """Eq. 3-38 (and 3-46 / 3-67 with aggregate matrices, reading R3.4).
 
     With an empty unmatched channel (``g == 0``) the middle row and column vanish.
-    ``bmat=np.block`` evaluates the same printed layout numerically.
+    ``bmat`` defaults to ``cp.bmat``; ``bmat=np.block`` evaluates the same printed
+    layout numerically.
     """
+    bmat = cp.bmat if bmat is None else bmat
     if g == 0:
         return bmat(
             [
@@ -201,17 +203,69 @@ def _lmi_3_38(
     )
 
 
+def _lmi_3_38_stack(
+    P: np.ndarray,
+    N: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    Gamma: np.ndarray,
+    YtY: np.ndarray,
+    eps: np.ndarray,
+) -> np.ndarray:
+    """Eq. 3-38 / 3-46 evaluated numerically for a stack of blocks at once.
+
+    The same printed layout as :func:`_lmi_3_38`,
+
+    ``[[P A^T + A P + N^T B^T + B N + Y^T Y, Gamma, P], [Gamma^T, -I, 0], [P, 0, -eps I]]``
+
+    (reading R3.4: the (2,2) block is ``-I``), written into one array by block.
+
+    Parameters
+    ----------
+    P, N, A, B, Gamma, YtY : ndarray
+        Stacks ``(..., n, n)``, ``(..., m, n)``, ``(..., n, n)``, ``(..., n, m)``,
+        ``(..., n, g)``, ``(..., n, n)`` whose leading axes broadcast together.
+    eps : ndarray
+        ``(...)``, broadcasting with the leading axes of the matrices.
+
+    Returns
+    -------
+    ndarray
+        ``(..., 2n + g, 2n + g)``; with ``g == 0`` the middle block row and column
+        are absent, as in :func:`_lmi_3_38`.
+    """
+
+    def tr(X: np.ndarray) -> np.ndarray:
+        return np.swapaxes(X, -1, -2)
+
+    n, g = P.shape[-1], Gamma.shape[-1]
+    lead = np.broadcast_shapes(*(X.shape[:-2] for X in (P, N, A, B, Gamma, YtY)), np.shape(eps))
+    k = 2 * n + g
+    M = np.zeros((*lead, k, k))
+    r1, r2, r3 = slice(0, n), slice(n, n + g), slice(n + g, k)
+    M[..., r1, r1] = P @ tr(A) + A @ P + tr(N) @ tr(B) + B @ N + YtY
+    M[..., r1, r2] = Gamma
+    M[..., r1, r3] = P
+    M[..., r2, r1] = tr(Gamma)
+    M[..., r2, r2] = -np.eye(g)
+    M[..., r3, r1] = P
+    M[..., r3, r3] = -np.asarray(eps)[..., None, None] * np.eye(n)
+    return M
+
+
 def _lmi_3_39(
-    N: cp.Expression, kN: cp.Expression, n: int, m: int, bmat: Callable[..., Any] = cp.bmat
+    N: cp.Expression, kN: cp.Expression, n: int, m: int, bmat: Callable[..., Any] | None = None
 ) -> cp.Expression:
-    """Eq. 3-39 / 3-47 / 3-68: ``[[-kN I, N^T], [N, -I]] < 0``, i.e. ``N^T N < kN I``."""
+    """Eq. 3-39 / 3-47 / 3-68: ``[[-kN I, N^T], [N, -I]] < 0``, ``N^T N < kN I`` (default ``cp.bmat``)."""
+    bmat = cp.bmat if bmat is None else bmat
     return bmat([[-kN * np.eye(n), N.T], [N, -np.eye(m)]])
 
 
 def _lmi_3_40(
-    P: cp.Expression, kP: cp.Expression, n: int, bmat: Callable[..., Any] = cp.bmat
+    P: cp.Expression, kP: cp.Expression, n: int, bmat: Callable[..., Any] | None = None
 ) -> cp.Expression:
-    """Eq. 3-40 / 3-48 / 3-69: ``[[P, I], [I, kP I]] > 0``, i.e. ``P > I/kP`` (R3.5)."""
+    """Eq. 3-40 / 3-48 / 3-69: ``[[P, I], [I, kP I]] > 0``, i.e. ``P > I/kP`` (R3.5; default ``cp.bmat``)."""
+    bmat = cp.bmat if bmat is None else bmat
     return bmat([[P, np.eye(n)], [np.eye(n), kP * np.eye(n)]])
 
 
