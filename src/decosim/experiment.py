@@ -343,6 +343,7 @@ class _Run:
     t_start: float
     asm: Any = None  # the assembly: ranged inputs of the cases (decosim.actuators)
     crashed: list[str] = field(default_factory=list)  # FmuCrash messages, the run fails at its end
+    pool: Any = None  # the figure workers (decosim.figure_pool), if any
 
     @property
     def every(self) -> int:
@@ -427,12 +428,14 @@ def _claimed(
     t_start = time.perf_counter()
     folder.claim(_header(system, selected), [c.name for c in selected], system.n_steps // every + 1)
     fmu_log_file = _FmuLogFile(folder) if opts.fmu_log else None
+    pool = _figure_pool(system, folder, opts)  # forked now: its imports go on while the run prepares
     try:
         with paused_if_frozen():  # the `decosim` command's start-up goes on (see decosim._gc)
             asm, master, end = _prepare(system, selected, folder, stop, every, assembly, opts)
     except DecosimError:
         if fmu_log_file is not None:
             fmu_log_file.close(remove=True)
+        _close_pool(pool)
         folder.undo()  # an input error: leave nothing behind
         raise
     except KeyboardInterrupt:
@@ -446,7 +449,7 @@ def _claimed(
     try:
         if opts.started is not None:
             opts.started([c.name for c in selected])
-        return _run(_Run(system, selected, folder, stop, master, opts, t_start, asm=asm), end)
+        return _run(_Run(system, selected, folder, stop, master, opts, t_start, asm=asm, pool=pool), end)
     except BaseException as exc:
         if folder.info.get("status") == "running":  # e.g. run.json itself could not be written
             with contextlib.suppress(Exception):
@@ -454,6 +457,7 @@ def _claimed(
                 folder.finish("failed", f"{type(exc).__name__}: {exc}", _since(t_start))
         raise
     finally:
+        _close_pool(pool)
         with contextlib.suppress(Exception):
             end()
         if fmu_log_file is not None:
@@ -713,51 +717,53 @@ def _run(run: _Run, end: Callable[[], None]) -> ExperimentResult:
 
         bar = tqdm(total=len(run.selected) * run.system.n_steps, unit="step", unit_scale=True, leave=True)
     ended: list[str] = []
-    pool = _figure_pool(run)
+    pool = run.pool
     try:
-        try:
-            for i, case in enumerate(run.selected):
-                if run.stop.requested():
-                    run.finish("interrupted", f"interrupted before case {case.name!r}")
-                    raise _interrupted(run.stop, f"before case {case.name!r}")
-                if bar is not None:
-                    bar.set_description(case.name)
-                note = _case(run, i, case, bar)
-                if note is not None:
-                    ended.append(note)
-                if pool is not None:
-                    pool.case_done(case.name)
-        finally:
+        for i, case in enumerate(run.selected):
+            if run.stop.requested():
+                run.finish("interrupted", f"interrupted before case {case.name!r}")
+                raise _interrupted(run.stop, f"before case {case.name!r}")
             if bar is not None:
-                bar.close()
-        end()
-        if run.crashed:  # no metrics or figures of a run whose FMUs crashed
-            message = "; ".join(run.crashed)
-            run.folder.save(phase="done")
-            run.finish("failed", message)
-            raise FmuCrash(message)
-        metrics, figs = _outputs(run, pool)
+                bar.set_description(case.name)
+            note = _case(run, i, case, bar)
+            if note is not None:
+                ended.append(note)
+            if pool is not None:
+                pool.case_done(case.name)
     finally:
-        if pool is not None:  # stopped; a staging folder left behind holds no run's figures
-            pool.close()
-            shutil.rmtree(pool.staging, ignore_errors=True)
+        if bar is not None:
+            bar.close()
+    end()
+    if run.crashed:  # no metrics or figures of a run whose FMUs crashed
+        message = "; ".join(run.crashed)
+        run.folder.save(phase="done")
+        run.finish("failed", message)
+        raise FmuCrash(message)
+    metrics, figs = _outputs(run, pool)
     run.folder.save(phase="done", **({"message": "; ".join(ended)} if ended else {}))
     run.finish("ended" if ended else "completed", None)
     return ExperimentResult(run.folder.out, open_run(run.folder.out), metrics, figs)
 
 
-def _figure_pool(run: _Run) -> Any:
+def _figure_pool(system: Any, folder: RunFolderWriter, opts: _Options) -> Any:
     """Workers that draw the family's figures beside the cases (:mod:`decosim.figure_pool`), or None."""
-    if not run.opts.figures:
+    if not opts.figures:
         return None
-    fam = _family(run.system.meta, run.system.source)
+    fam = _family(system.meta, system.source)
     if fam is None:
         return None
     from decosim import figure_pool
 
-    staging = _staging(run.folder)
+    staging = _staging(folder)
     staging.mkdir(exist_ok=True)
-    return figure_pool.start(fam, run.folder.out, staging)
+    return figure_pool.start(fam, folder.out, staging)
+
+
+def _close_pool(pool: Any) -> None:
+    """Stop the figure workers; a staging folder left behind holds no run's figures."""
+    if pool is not None:
+        pool.close()
+        shutil.rmtree(pool.staging, ignore_errors=True)
 
 
 def _staging(folder: RunFolderWriter) -> Path:

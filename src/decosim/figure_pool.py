@@ -26,12 +26,13 @@ draws its figures itself (:func:`start` returns None).
 from __future__ import annotations
 
 import contextlib
+import gc
 import multiprocessing
 import multiprocessing.connection as mpc
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -56,12 +57,30 @@ def _shown(n_case: int, ranked: list[int]) -> list[int]:
     return list(range(n_case)) + [where[j] for j in range(len(ranked))]
 
 
-def _open(folder: Path) -> Any:
-    """The run folder as it is now, each column read once (the cases finished so far)."""
+def _open(folder: Path, cached: Any = None) -> Any:
+    """The run folder as it is now (the cases finished so far), each column read once.
+
+    With ``cached`` (an earlier :func:`_open` of the folder) its columns stay read.
+    """
     from decosim.families.cache import CachedRun
     from decosim.rundir import open_run
 
-    return CachedRun(open_run(folder))
+    if cached is None:
+        return CachedRun(open_run(folder))
+    cached.reopen(open_run(folder))
+    return cached
+
+
+@contextlib.contextmanager
+def _frozen() -> Iterator[None]:
+    """The collector leaves the objects alive at a fork alone (fewer pages copied on write)."""
+    thaw = gc.get_freeze_count() == 0  # else frozen already (decosim._gc)
+    gc.freeze()
+    try:
+        yield
+    finally:
+        if thaw:
+            gc.unfreeze()
 
 
 def _imports() -> None:
@@ -96,12 +115,13 @@ class FigurePool:
         sys.stdout.flush()
         sys.stderr.flush()
         self.pids: list[int] = []
-        pid = os.fork()
-        if pid == 0:  # the first worker: never returns
-            self._to_worker.close()
-            for r, _ in ends:
-                r.close()
-            _Worker(family, folder, staging, self._counter, to_worker_r, ends[0][1], ends[1][1]).serve()
+        with _frozen():
+            pid = os.fork()
+            if pid == 0:  # the first worker: never returns
+                self._to_worker.close()
+                for r, _ in ends:
+                    r.close()
+                _Worker(family, folder, staging, self._counter, to_worker_r, ends[0][1], ends[1][1]).serve()
         to_worker_r.close()
         self.pids.append(pid)
         for r, w in ends:
@@ -185,6 +205,7 @@ class _Worker:
         self.jobs: list[Any] = []
         self.complete = False  # every job is known (the metrics came)
         self.second: int | None = None
+        self.run: Any = None  # the run folder, its columns read once for every job
 
     def serve(self) -> None:
         code = 0
@@ -231,7 +252,7 @@ class _Worker:
         except EOFError:  # the run's process closed the pipe: nothing more will come
             self.inbox, self.complete = None, True
             return
-        run = _open(self.folder)
+        run = self.run = _open(self.folder, self.run)
         if msg[0] == "case":
             self.jobs += self.family.case_jobs(run, msg[1], self.staging)
             return
@@ -250,7 +271,8 @@ class _Worker:
 
     def _fork_second(self) -> None:
         """The second worker: the same jobs, its own pipe to the run's process."""
-        pid = os.fork()
+        with _frozen():
+            pid = os.fork()
         if pid == 0:
             self.out.close()
             self.out, self.second = self.second_out, None

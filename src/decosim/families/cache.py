@@ -48,6 +48,13 @@ class CachedRun:
     def __getattr__(self, name: str) -> Any:
         return getattr(self._run, name)
 
+    def reopen(self, run: Any) -> None:
+        """Serve ``run``, the same run read again with more cases complete; the columns read stay.
+
+        A complete case's file does not change, so what was read of it still holds.
+        """
+        self._run = run
+
     def _size(self) -> int:
         return sum(a.nbytes for cols in self._cols.values() for a in cols.values())
 
