@@ -4,9 +4,10 @@ A plant family that splits its figures into jobs (:class:`decosim.family.FigureJ
 ``case_jobs`` and ``rest_jobs``, see :class:`decosim.family.Family`) has them drawn
 while the run goes on:
 
-- a **worker** forked from the run's process when the cases begin (before any
-  case runs, so it inherits no recorder thread) draws each case's own figures as
-  soon as that case's file is complete, while the next case runs;
+- a **worker** forked from the run's process when the run folder is claimed
+  (before the designs, the FMUs and any recorder thread, so its imports go on
+  while the run prepares) draws each case's own figures as soon as that case's
+  file is complete, while the next case runs;
 - once the metrics are known the run sends them to the worker, which forks a
   **second worker**; the two take the remaining jobs (``rest_jobs``, and any case
   figures still waiting) one at a time from a shared counter, heaviest first
@@ -18,7 +19,8 @@ The workers report every job (its path, or the exception it raised, re-raised in
 the run's process) and leave with ``os._exit`` (no inherited clean-up runs in
 them). A job a worker never reported (it died, or was killed) is drawn afterwards
 by the run's own process, so a figure is never lost to a worker; an interrupted
-or failed run kills them (:meth:`FigurePool.close`). Workers ignore SIGINT and
+or failed run kills them (:meth:`FigurePool.close`), and a worker whose run's
+process is gone stops at its next message or result. Workers ignore SIGINT and
 SIGTERM: the run's process decides. Where ``os.fork`` does not exist the run
 draws its figures itself (:func:`start` returns None).
 """
@@ -224,7 +226,9 @@ class _Worker:
                     continue
                 self._draw(index)
             self.out.send(("end",))
-        except BaseException:
+        except EOFError:  # nothing more will come: the run ended without its figures
+            code = 0
+        except BaseException:  # (a result the run's process can no longer take: it is gone)
             code = 70
         finally:
             if self.second is not None:
@@ -247,11 +251,7 @@ class _Worker:
         return index
 
     def _message(self) -> None:
-        try:
-            msg = self.inbox.recv()
-        except EOFError:  # the run's process closed the pipe: nothing more will come
-            self.inbox, self.complete = None, True
-            return
+        msg = self.inbox.recv()  # EOFError: the run's process is gone (or closed the pool): stop
         run = self.run = _open(self.folder, self.run)
         if msg[0] == "case":
             self.jobs += self.family.case_jobs(run, msg[1], self.staging)
