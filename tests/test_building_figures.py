@@ -140,3 +140,26 @@ def test_run_json_records_each_cases_faults(tmp_path: Path, floor_fmu) -> None:
         "no damper": [every],
         "stuck": [every, {"target": "floor1.u", "kind": "stuck", "start": 0.02, "stop": 0.03}],
     }
+
+
+@pytest.mark.parametrize(
+    ("signals", "expect"),
+    [
+        (["floor1.x"], {"time_history_00_no_damper.png"}),  # no drift: no storey criteria
+        (["floor1.f"], {"time_history_00_no_damper.png"}),  # a force without its stroke: no hysteresis
+        (["ground.value"], {"ground_motion.png", "time_history_00_no_damper.png"}),
+        (["ctrl1.sigma"], set()),  # nothing of the storeys: no time history
+    ],
+)
+def test_a_run_recording_a_few_signals_draws_the_figures_they_allow(
+    tmp_path: Path, signals: list[str], expect: set[str]
+) -> None:
+    from decosim.experiment import run_system
+    from decosim.system import parse_system
+
+    table = building_system(3, stop=0.05, cases="thesis")
+    table["record"] = {"signals": signals}
+    table["cases"] = table["cases"][:1]  # "no damper"
+    res = run_system(parse_system(table), tmp_path / "out", progress=False, log=lambda s: None)
+    assert {p.name for p in res.figures} == expect
+    assert "no storey criteria" in BuildingFamily().table(res.metrics)  # the summary says why

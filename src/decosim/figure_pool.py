@@ -34,6 +34,7 @@ import multiprocessing.connection as mpc
 import os
 import signal
 import sys
+import traceback
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -285,7 +286,8 @@ class _Worker:
         path, error = None, None
         try:
             path = job.draw()
-        except Exception as exc:  # re-raised in the run's process
+        except Exception as exc:  # re-raised in the run's process, with where it happened
+            exc.add_note(f"(drawing {job.name} in a figure worker)\n{traceback.format_exc()}")
             error = exc
         try:
             self.out.send(("job", index, job.name, None if path is None else str(path), error))

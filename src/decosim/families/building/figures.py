@@ -103,9 +103,9 @@ def shown_storeys(n: int, metrics: pd.DataFrame | None, case: str) -> list[int]:
 def _shown_floors(n: int, metrics: pd.DataFrame | None, case: str) -> list[int]:
     """Storey 1, the largest-drift storey and the top (hysteresis and sliding panels)."""
     picks = [1, n]
-    if metrics is not None and not metrics.empty:
+    if metrics is not None and not metrics.empty and "peak_drift_m" in metrics:
         sub = metrics[metrics["case"] == case]
-        if not sub.empty:
+        if sub["peak_drift_m"].notna().any():
             picks.append(int(sub.loc[sub["peak_drift_m"].idxmax(), "storey"]))
     return sorted(set(picks))
 
@@ -241,7 +241,7 @@ def _ground_figure(run: Any, case: str, out: Path) -> Path | None:
 
 def _time_history_figure(
     run: Any, metrics: pd.DataFrame | None, out: Path, floors: list[str], case: str, name: str
-) -> Path:
+) -> Path | None:
     """One case's time histories: ground, displacement, drift, damper force (and command if used).
 
     Cases with the same panels and storeys share one figure (:func:`.plotting.template`):
@@ -256,11 +256,10 @@ def _time_history_figure(
         cols += [f"{floors[s - 1]}.{v}" for v in ("x", "drift", "f", "u")]
     df = _read(run, case, cols)
     has_u = any(f"{floors[s - 1]}.u" in df and np.any(df[f"{floors[s - 1]}.u"] != 0) for s in shown)
-    panels = ["ground", "x", "drift", "f"] + (["u"] if has_u else [])
     t = df["time"].to_numpy()
     drawn: dict[str, list[tuple[str, str]]] = {"ground": [(ground, "")] if ground in df else []}
     data = {ground: df[ground].to_numpy()} if ground in df else {}
-    for what in panels[1:]:
+    for what in ("x", "drift", "f", "u") if has_u else ("x", "drift", "f"):
         scale = _TH_PANELS[what][0]
         drawn[what] = []
         for s in shown:
@@ -268,13 +267,16 @@ def _time_history_figure(
             if c in df:
                 drawn[what].append((c, f"storey {s}" if what in ("drift", "f", "u") else f"floor {s}"))
                 data[c] = df[c].to_numpy() * scale
+    panels = [what for what, lines in drawn.items() if lines]  # a signal not recorded: no panel
+    if not panels:
+        return None
     height = 1.9 * len(panels) + 0.6
 
     def make() -> Template:
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=(9, height))
-        tpl = Template(fig, fig.subplots(len(panels), 1, sharex=True))
+        tpl = Template(fig, fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0])
         for ax, what in zip(tpl.axes, panels, strict=True):
             for c, lab in drawn[what]:
                 style = {"lw": 0.5, "color": "k"} if what == "ground" else {"lw": 0.6, "label": lab}
@@ -310,7 +312,7 @@ _TH_PANELS = {
 }
 
 
-def _envelopes_figure(metrics: pd.DataFrame, out: Path, n: int, cases: list[str]) -> Path:
+def _envelopes_figure(metrics: pd.DataFrame, out: Path, n: int, cases: list[str]) -> Path | None:
     """``envelopes.png``: peak drift ratio, displacement and acceleration over height, per case."""
     quantities = [
         ("peak_drift_ratio_m_per_m", 100.0, "peak drift ratio [%]"),
@@ -318,6 +320,8 @@ def _envelopes_figure(metrics: pd.DataFrame, out: Path, n: int, cases: list[str]
         ("peak_abs_accel_m_s2", 1.0, "peak absolute\nacceleration [m/s2]"),
     ]
     quantities = [q for q in quantities if q[0] in metrics and metrics[q[0]].notna().any()]
+    if not quantities:  # no storey criteria (the drifts were not recorded)
+        return None
     fig, axes = plt.subplots(
         1,
         len(quantities),
@@ -349,7 +353,7 @@ def _envelopes_figure(metrics: pd.DataFrame, out: Path, n: int, cases: list[str]
 
 def _hysteresis_figure(
     run: Any, metrics: pd.DataFrame, out: Path, floors: list[str], cases: list[str], hcases: list[str]
-) -> Path:
+) -> Path | None:
     """``hysteresis.png``: damper force against stroke and stroke rate on a few storeys."""
     n = len(floors)
     geometry_drift = str(run.meta.get("damper_geometry", "thesis")) == "drift"
@@ -364,11 +368,16 @@ def _hysteresis_figure(
             if below:
                 want.append(f"{below}.v")
             df = _read(run, case, want)
-            if f"{fl}.f" not in df:
+            # the damper's stroke and rate: the storey's drift and the floors' relative velocity
+            # (drift geometry), or the floor's own motion; left out unless every signal was recorded
+            need = [f"{fl}.f", f"{fl}.drift", f"{fl}.v", *([f"{below}.v"] if below else [])]
+            if not geometry_drift:
+                need = [f"{fl}.f", f"{fl}.x", f"{fl}.v"]
+            if any(c not in df for c in need):
                 continue
             if geometry_drift:
-                stroke = df[f"{fl}.drift"] if f"{fl}.drift" in df else df[f"{fl}.x"]
-                rate = df[f"{fl}.v"] - (df[f"{below}.v"] if below and f"{below}.v" in df else 0.0)
+                stroke = df[f"{fl}.drift"]
+                rate = df[f"{fl}.v"] - (df[f"{below}.v"] if below else 0.0)
             else:
                 stroke, rate = df[f"{fl}.x"], df[f"{fl}.v"]
             axes[r, 0].plot(stroke * 100, df[f"{fl}.f"] / 1e3, lw=0.4, label=case)
@@ -379,7 +388,11 @@ def _hysteresis_figure(
         for ax in axes[r]:
             ax.set_ylabel("damper force [kN]")
             ax.grid(alpha=0.3)
-        axes[r, 1].legend(fontsize=7)
+        if axes[r, 1].get_lines():
+            axes[r, 1].legend(fontsize=7)
+    if not any(ax.get_lines() for ax in axes.ravel()):  # no damper force recorded
+        plt.close(fig)
+        return None
     fig.suptitle("MR damper hysteresis (Eqs. 3-78, 3-79)")
     return _save(
         fig,
@@ -400,12 +413,14 @@ def _sliding_figure(
     cases: list[str],
     scase: str,
     ctrls: dict[str, tuple[str, float]],
-) -> Path:
+) -> Path | None:
     """``sliding.png``: ``|sigma| / beta`` of one case and the fraction of steps inside the layer."""
     n = len(floors)
     shown = [s for s in _shown_floors(n, metrics, scase) if floors[s - 1] in ctrls]
     cols = [f"{ctrls[floors[s - 1]][0]}.sigma" for s in shown]
     df = _read(run, scase, cols)
+    if not any(c in df for c in cols):  # no sliding variable recorded
+        return None
     with_frac = "sliding_held_frac" in metrics and metrics["sliding_held_frac"].notna().any()
     fig, axes = plt.subplots(1 + with_frac, 1, figsize=(9, 3.0 * (1 + with_frac)), squeeze=False)
     ax = axes[0, 0]
@@ -468,7 +483,8 @@ def _thesis_jobs(
             name = f"fig3-{6 + i:02d}_floor{i}_displacement.png"
             draw = functools.partial(_displacement_figure, run, out / name, floors, base, i)
             jobs.append(FigureJob(name, draw))
-    peak = metrics is not None and not metrics.empty and "peak_displacement_m" in metrics
+    peak = metrics is not None and "peak_displacement_m" in metrics
+    peak = peak and bool(metrics["peak_displacement_m"].notna().any())
     if peak and len(base) == 3:
         title = "Maximum inter-floor displacements without fault"
         jobs.append(_bars_job(metrics, out, "3-10", "fig3-10_peak_displacement_no_fault.png", title, base,
@@ -488,12 +504,14 @@ def _thesis_jobs(
     return jobs
 
 
-def _displacement_figure(run: Any, path: Path, floors: list[str], base: list[str], i: int) -> Path:
+def _displacement_figure(run: Any, path: Path, floors: list[str], base: list[str], i: int) -> Path | None:
     """Figs. 3-7 ... 3-9: floor ``i``'s displacement without control, passive and with ISMC."""
     fl, num = floors[i - 1], f"3-{6 + i}"
+    frames = {c: _read(run, c, [f"{f}.x" for f in floors]) for c in base}  # every floor: read once
+    if not any(f"{fl}.x" in df for df in frames.values()):
+        return None
     fig, ax = plt.subplots(figsize=(9, 3.4))
-    for c in base:
-        df = _read(run, c, [f"{f}.x" for f in floors])  # every floor: read once per case
+    for c, df in frames.items():
         if f"{fl}.x" in df:
             ax.plot(df["time"], df[f"{fl}.x"] * 100, lw=0.6, label=_LABEL[c])
     ax.set_xlabel("time [s]")

@@ -96,7 +96,13 @@ def peaks_table(metrics: pd.DataFrame, storeys: list[int] | None = None) -> str:
 
 
 def metrics_table(metrics: pd.DataFrame) -> str:
-    """Cases side by side (columns), storeys as rows; then Table 3-1's layout and the J criteria."""
+    """Cases side by side (columns), storeys as rows; then Table 3-1's layout and the J criteria.
+
+    Metrics without the storeys' criteria (a run that recorded no storey drift) give one
+    line that says so.
+    """
+    if not {"storey", "peak_drift_m"} <= set(metrics.columns) or metrics["peak_drift_m"].isna().all():
+        return "(no storey criteria: the run recorded no storey's drift, see [record] signals)"
     n = int(metrics["storey"].max())
     worst = int(metrics.loc[metrics["peak_drift_m"].idxmax(), "storey"])
     storeys = storey_selection(n, (worst,))
