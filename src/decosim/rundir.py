@@ -99,8 +99,10 @@ _RUN_ENTRIES = (
     "csv",  # decosim export-results' default folder
 )  # fmt: skip
 _TMP = re.compile(r"^\..+\.tmp-\d+$")
-#: Target size of one parquet row group in memory (values only).
-ROW_GROUP_BYTES = 16 * 2**20
+#: Target size of one parquet row group in memory (values only): small enough that all but the
+#: last group of a case are encoded while it steps (the recorder's thread), large enough that
+#: the files grow by well under 1 % (at least 1024 rows a group)
+ROW_GROUP_BYTES = 2 * 2**20
 
 
 # --------------------------------------------------------------------------- helpers
