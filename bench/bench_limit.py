@@ -427,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
         "--floors", type=int, nargs="*", default=[10, 100], help="building sizes (default: 10 100)"
     )
     p.add_argument("--repeat", type=int, default=3, help="repetitions (default: 3)")
-    p.add_argument("--two-stop", type=float, nargs=2, default=[20.0, 200.0], metavar=("SHORT", "LONG"))
+    p.add_argument("--two-stop", type=float, nargs=2, default=[50.0, 1000.0], metavar=("SHORT", "LONG"))
     # both lengths beyond the 10-storey building's slowest period (2.44 s), so that both runs
     # make the a-priori accuracy estimate (its cost grows with the run) and it does not bias the margin
     p.add_argument("--building-stop", type=float, nargs=2, default=[3.0, 22.0], metavar=("SHORT", "LONG"))
