@@ -505,6 +505,8 @@ int decosim_run(plan_t *p, int64_t k_stop)
     int64_t k = p->k;
     double h = p->h;
     double *buf = p->buf;
+    /* the next recorded point (every rec_every-th): one division per call, not per step */
+    int64_t k_rec = k + (p->rec_every - k % p->rec_every) % p->rec_every;
     for (;;) {
         p->k = k;
         double t = p->t0 + (double)k * h;
@@ -512,11 +514,12 @@ int decosim_run(plan_t *p, int64_t k_stop)
         p->hb->time = t;
         TRY(resolve(p, k, t));
         /* 2. record */
-        if (k % p->rec_every == 0) {
+        if (k == k_rec) {
             double *row = p->rec + p->rec_n * (int64_t)p->n_rec;
             for (int32_t j = 0; j < p->n_rec; j++)
                 if (p->rec_idx[j] >= 0) row[j] = buf[p->rec_idx[j]];
             p->rec_n += 1;
+            k_rec += p->rec_every;
         }
         if (k == p->n_steps) {
             p->done = 1;
