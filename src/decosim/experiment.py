@@ -428,8 +428,9 @@ def _claimed(
     t_start = time.perf_counter()
     folder.claim(_header(system, selected), [c.name for c in selected], system.n_steps // every + 1)
     fmu_log_file = _FmuLogFile(folder) if opts.fmu_log else None
-    pool = _figure_pool(system, folder, opts)  # forked now: its imports go on while the run prepares
+    pool = None
     try:
+        pool = _figure_pool(system, folder, opts)  # forked now: its imports go on while the run prepares
         with paused_if_frozen():  # the `decosim` command's start-up goes on (see decosim._gc)
             asm, master, end = _prepare(system, selected, folder, stop, every, assembly, opts)
     except DecosimError:
@@ -439,10 +440,12 @@ def _claimed(
         folder.undo()  # an input error: leave nothing behind
         raise
     except KeyboardInterrupt:
+        _close_pool(pool)
         folder.cleanup_tmp()
         folder.finish("interrupted", "interrupted before the first case", _since(t_start))
         raise _interrupted(stop, "before the first case") from None
     except BaseException as exc:
+        _close_pool(pool)
         folder.finish("failed", f"{type(exc).__name__}: {exc}", _since(t_start))
         raise
     stop.raising = False  # from here on a signal ends the run at the next safe point

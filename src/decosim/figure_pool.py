@@ -46,6 +46,10 @@ def start(family: Any, folder: Path, staging: Path) -> FigurePool | None:
     """A :class:`FigurePool` for ``family``'s jobs, or None (no jobs, or no ``fork`` here)."""
     if not (hasattr(os, "fork") and hasattr(family, "case_jobs") and hasattr(family, "rest_jobs")):
         return None
+    from decosim._gc import paused_if_frozen
+
+    with paused_if_frozen():  # the family's metrics import pandas anyway: imported once, before
+        import pandas  # noqa: F401  # the fork, it is not imported again in the worker
     return FigurePool(family, Path(folder), Path(staging))
 
 
