@@ -100,9 +100,13 @@ _RUN_ENTRIES = (
 )  # fmt: skip
 _TMP = re.compile(r"^\..+\.tmp-\d+$")
 #: Target size of one parquet row group in memory (values only): small enough that all but the
-#: last group of a case are encoded while it steps (the recorder's thread), large enough that
-#: the files grow by well under 1 % (at least 1024 rows a group)
+#: last group of a case are encoded while it steps (the recorder's thread)
 ROW_GROUP_BYTES = 2 * 2**20
+#: ... but every column chunk of a default row group holds at least this many rows (a file of
+#: many signals stays as fast to read and as small as with large groups) ...
+MIN_CHUNK_ROWS = 8192
+#: ... unless that makes the group larger than this (memory: two groups are held at most)
+MAX_GROUP_BYTES = 32 * 2**20
 
 
 # --------------------------------------------------------------------------- helpers
@@ -403,6 +407,18 @@ class _ParquetFile:
             self.is_open = False
 
 
+def _group_rows(width: int, target: int, default: bool) -> int:
+    """Rows per row group of ``width`` bytes each: ``target`` bytes of values, within 1024 … 2^17 rows.
+
+    A default group (``default``) holds at least :data:`MIN_CHUNK_ROWS` rows when
+    :data:`MAX_GROUP_BYTES` allows it.
+    """
+    rows = target // width
+    if default:
+        rows = max(rows, min(MIN_CHUNK_ROWS, MAX_GROUP_BYTES // width))
+    return int(min(max(1024, rows), 1 << 17))
+
+
 class ParquetRecorder:
     """A :class:`~decosim.recording.Recorder` that streams one case into a parquet file.
 
@@ -430,7 +446,8 @@ class ParquetRecorder:
     precision : {"float64", "float32"}
         Storage type of the signal columns.
     row_group_bytes : int, optional
-        Target size of a row group in memory (default :data:`ROW_GROUP_BYTES`).
+        Target size of a row group in memory (default :data:`ROW_GROUP_BYTES`, with
+        at least :data:`MIN_CHUNK_ROWS` rows where :data:`MAX_GROUP_BYTES` allows).
     """
 
     def __init__(self, path: Path, precision: str = "float64", row_group_bytes: int | None = None) -> None:
@@ -439,6 +456,7 @@ class ParquetRecorder:
         self.path = Path(path)
         self.precision = precision
         self.row_group_bytes = int(ROW_GROUP_BYTES if row_group_bytes is None else row_group_bytes)
+        self._default_bytes = row_group_bytes is None
         self.tmp = _tmp_name(self.path)
         self.case = ""
         self.names: tuple[str, ...] = ()
@@ -486,7 +504,7 @@ class ParquetRecorder:
         meta = {b"decosim.case": case.encode(), b"decosim.precision": self.precision.encode()}
         self._schema = pa.schema(fields, metadata=meta)
         width = (4 if self.precision == "float32" else 8) * max(1, len(self.names)) + 8
-        self._group_rows = int(min(max(1024, self.row_group_bytes // width), 1 << 17))
+        self._group_rows = _group_rows(width, self.row_group_bytes, self._default_bytes)
         try:
             self._writer = _ParquetFile(
                 self.tmp,
