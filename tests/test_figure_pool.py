@@ -112,3 +112,18 @@ def test_families_without_jobs_draw_in_the_run_s_process(tmp_path: Path) -> None
             return []
 
     assert figure_pool.start(Plain(), *_folder(tmp_path)) is None
+
+
+def test_without_figure_workers_the_run_s_process_draws_the_same_figures(tmp_path: Path, monkeypatch) -> None:
+    def no_pool(*args, **kwargs):
+        raise AssertionError("figure workers started")
+
+    table = building_system(3, stop=0.2, cases="thesis")
+    table["cases"] = table["cases"][:3]
+    with_workers = run_system(parse_system(table), tmp_path / "a", progress=False, log=lambda s: None)
+    monkeypatch.setattr(figure_pool, "start", no_pool)
+    res = run_system(parse_system(table), tmp_path / "b", progress=False, log=lambda s: None,
+                     figure_workers=False)  # fmt: skip
+    assert [p.name for p in res.figures] == [p.name for p in with_workers.figures]
+    for a, b in zip(with_workers.figures, res.figures, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name

@@ -250,6 +250,7 @@ def run_system(
     started: Callable[[Sequence[str]], None] | None = None,
     supervise: bool | None = None,
     fmu_timeout: float | None = None,
+    figure_workers: bool = True,
 ) -> ExperimentResult:
     """Check, run each case, and write everything into the output folder ``out``.
 
@@ -279,6 +280,9 @@ def run_system(
     supervise, fmu_timeout : bool, float, optional
         Run each case in a watched child process, and the seconds an FMI call may
         take (:mod:`decosim.supervise`); default the system's ``[simulation]`` values.
+    figure_workers : bool
+        Draw the figures beside the run in forked workers (:mod:`decosim.figure_pool`), or in
+        this process after the cases (for a caller that runs several runs side by side).
 
     Returns
     -------
@@ -313,7 +317,7 @@ def run_system(
     watch = _supervision(system, supervise, fmu_timeout)
     if assembly is None or (watch.enabled and _instances_pending(assembly)):
         _check_fmus(system, watch)  # every FMU loads and instantiates: before anything is claimed
-    opts = _Options(figures, progress, log, fmu_log, started, watch)
+    opts = _Options(figures, progress, log, fmu_log, started, watch, figure_workers)
     with _StopSignals() as stop:
         return _claimed(system, selected, folder, stop, assembly, opts)
 
@@ -328,6 +332,7 @@ class _Options:
     fmu_log: bool
     started: Callable[[Sequence[str]], None] | None
     supervision: Supervision
+    figure_workers: bool = True
 
 
 @dataclass(frozen=True)
@@ -750,7 +755,7 @@ def _run(run: _Run, end: Callable[[], None]) -> ExperimentResult:
 
 def _figure_pool(system: Any, folder: RunFolderWriter, opts: _Options) -> Any:
     """Workers that draw the family's figures beside the cases (:mod:`decosim.figure_pool`), or None."""
-    if not opts.figures:
+    if not (opts.figures and opts.figure_workers):
         return None
     fam = _family(system.meta, system.source)
     if fam is None:

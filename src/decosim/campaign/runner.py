@@ -200,8 +200,9 @@ def execute_run(
         system = parse_system(json.loads(table_json), Path(source) if source else None)
         asm, reused = _Assemblies.get(system) if reuse else (None, False)
         row["assembly_reused"] = reused  # a failed run on a reused assembly says so too
-        res = run_system(
-            system, out, figures=figures, progress=False, overwrite=True, log=_quiet, assembly=asm
+        res = run_system(  # the campaign runs side by side: each draws its figures after its cases
+            system, out, figures=figures, progress=False, overwrite=True, log=_quiet, assembly=asm,
+            figure_workers=False,
         )
         status, err = folder_status(out)
         if status not in FINISHED:
