@@ -263,12 +263,11 @@ def run_system(
         ``overwrite``) hold an earlier run, which is cleared first.
     cases : sequence of str, optional
         Only these cases (default: all), in the system's order.
-    figures, progress : bool
-        Write the family's figures; progress bars (tqdm) on standard error.
-    overwrite : bool
-        Clear a folder that holds an earlier run.
-    log : callable
-        Where short messages go.
+    figures, progress, figure_workers : bool
+        Write the family's figures (drawn beside the run by forked workers unless
+        ``figure_workers`` is false: :mod:`decosim.figure_pool`); progress bars on stderr.
+    overwrite, log : bool, callable
+        Clear a folder that holds an earlier run; where short messages go.
     assembly : Assembly, optional
         Run on this :class:`~decosim.assembly.Assembly` of the same system:
         designs are not computed again, the FMU instances are kept for the caller
@@ -280,9 +279,6 @@ def run_system(
     supervise, fmu_timeout : bool, float, optional
         Run each case in a watched child process, and the seconds an FMI call may
         take (:mod:`decosim.supervise`); default the system's ``[simulation]`` values.
-    figure_workers : bool
-        Draw the figures beside the run in forked workers (:mod:`decosim.figure_pool`), or in
-        this process after the cases (for a caller that runs several runs side by side).
 
     Returns
     -------
