@@ -155,3 +155,19 @@ def test_a_hanging_instantiate_times_out(floor_fmu, tmp_path, cache):
     fmu = _rewrite(floor_fmu, tmp_path / "hang.fmu", lambda n, d: stub if n == SO else d)
     with pytest.raises(FmuError, match="did not finish within 3 s"):
         fmu_inspect.check_binaries({fmu: "x.floor1"}, timeout=3.0)
+
+
+@pytest.mark.parametrize("body", ["__builtin_trap(); return NULL;", "for (;;) {} return NULL;"])
+def test_a_trial_that_crashes_or_hangs_leaves_no_folder_behind(floor_fmu, tmp_path, cache, monkeypatch, body):
+    import tempfile
+
+    stub = _stub_binary(tmp_path, body)
+    fmu = _rewrite(floor_fmu, tmp_path / "bad.fmu", lambda n, d: stub if n == SO else d)
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where this process and the trial
+    monkeypatch.setenv("TMPDIR", str(scratch))  # make temporary folders
+    with pytest.raises(FmuError, match="crashed the trial process|did not finish within 3 s"):
+        fmu_inspect.check_binaries({fmu: "x.floor1"}, timeout=3.0)
+    assert list(scratch.iterdir()) == []  # the extraction folder went with the trial
+

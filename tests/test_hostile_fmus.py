@@ -546,3 +546,23 @@ def test_isolate_is_checked(fmus, tmp_path):
     path.write_text(text)
     with pytest.raises(ConfigError, match=r"bad.*isolate.*(bool|true or false)"):
         load_system(path)
+
+
+def test_a_binary_that_crashes_its_case_leaves_no_extracted_folder_behind(fmus, tmp_path, monkeypatch):
+    import tempfile
+
+    from decosim.fmi import archive
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where this process and its children
+    monkeypatch.setenv("TMPDIR", str(scratch))  # make temporary folders
+    bad = tmp_path / "bad.fmu"  # a path of its own: extracted afresh here
+    bad.write_bytes(fmus["dostep", "segv"].read_bytes())
+    code, _ = _run(tmp_path, _system(tmp_path, bad, fmus["ball"]), "native")
+    assert code == 3
+    made = {p for p in scratch.iterdir() if p.name.startswith("decosim-fmu-")}
+    ours = {Path(f) for f in archive._EXTRACTED.values()}
+    # every extraction folder is this process's, removed at its exit: one the crashed case's
+    # process had made itself would stay behind
+    assert made and made <= ours

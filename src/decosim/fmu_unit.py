@@ -397,6 +397,19 @@ class FmuUnit(Unit):
     #: True for an FMU whose instance lives in a host process of its own (:mod:`decosim.fmu_host`).
     hosted = False
 
+    def before_fork(self) -> None:
+        """Extract the FMU in this process before a child is forked to run it.
+
+        The child then loads the binary from the inherited folder, which this
+        process removes at its exit, also when the binary crashes the child (a
+        folder the child extracted itself would be left behind). An archive that
+        does not extract is left to the child, which reports it as a load would.
+        """
+        from decosim.fmi.archive import extract_once
+
+        with contextlib.suppress(Exception):
+            extract_once(self.path)
+
     @property
     def instance_pending(self) -> bool:
         """True while this unit has no FMU instance in this process (:meth:`instantiate` makes one)."""

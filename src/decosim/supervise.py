@@ -135,6 +135,10 @@ def run_case(
         with contextlib.suppress(ConfigError):  # the child raises it again, as the run would
             choose(stop, case, faults, every)
     _reap_exited()
+    for unit in getattr(master, "units", ()):  # what the child would otherwise make, and leave behind
+        before = getattr(unit, "before_fork", None)
+        if before is not None:
+            before()
     hb = heartbeat.Heartbeat()
     reader, writer = mpc.Pipe(duplex=False)
     sys.stdout.flush()

@@ -14,6 +14,7 @@ this process down; :func:`decosim.fmus.inspect.validate` runs it, and
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import sys
@@ -73,7 +74,7 @@ def _extract_safe(path: str, folder: str) -> str:
     return folder
 
 
-def _trial(path: str, instantiate_only: bool = False) -> None:
+def _trial(path: str, instantiate_only: bool = False, folder: str | None = None) -> None:
     import fmpy
     from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
     from fmpy.model_description import read_model_description
@@ -81,7 +82,9 @@ def _trial(path: str, instantiate_only: bool = False) -> None:
     md = read_model_description(path, validate=False)
     cs = md.coSimulation
     identifier = cs.modelIdentifier
-    with tempfile.TemporaryDirectory(prefix="decosim-trial-") as tmp:
+    # the parent's folder (it removes it also when a binary crashes this process), else one of our own
+    own = contextlib.nullcontext(folder) if folder else tempfile.TemporaryDirectory(prefix="decosim-trial-")
+    with own as tmp:
         _say(stage="extract")
         from decosim.archive import ArchiveError
 
@@ -197,14 +200,15 @@ def _stages(fmu, md, messages: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the trial on an FMU path; problems go to standard output as JSON lines.
 
-    ``[--instantiate] FMU``: with ``--instantiate`` the trial stops after
-    fmi2Instantiate and fmi2FreeInstance (the check before a run).
+    ``[--instantiate] FMU [FOLDER]``: with ``--instantiate`` the trial stops after
+    fmi2Instantiate and fmi2FreeInstance (the check before a run); ``FOLDER`` (empty,
+    the caller's to remove) is where the FMU is extracted, else a temporary folder.
     """
     args = sys.argv[1:] if argv is None else list(argv)
     only = "--instantiate" in args
     args = [a for a in args if a != "--instantiate"]
     try:
-        _trial(args[0], instantiate_only=only)
+        _trial(args[0], instantiate_only=only, folder=args[1] if len(args) > 1 else None)
     except Exception as exc:  # anything unexpected is a problem of the FMU under test
         _say(problem=f"trial run failed: {type(exc).__name__}: {exc}")
     _say(stage="done")

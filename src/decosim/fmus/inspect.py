@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -128,26 +129,44 @@ def _archive_problems(path: Path) -> tuple[list[str], bool]:
 
 
 def _start_trial(path: Path, instantiate_only: bool = False) -> subprocess.Popen:
-    """Start :mod:`decosim.fmus._trial` on the FMU in a child process."""
-    cmd = [sys.executable, "-m", "decosim.fmus._trial", str(path.resolve())]
+    """Start :mod:`decosim.fmus._trial` on the FMU in a child process.
+
+    The child extracts the FMU into a folder of this process's (``proc.folder``),
+    which :func:`_trial_outcome` removes: a binary that crashes or hangs the child
+    leaves nothing behind.
+    """
+    import tempfile
+
+    folder = tempfile.mkdtemp(prefix="decosim-trial-")
+    cmd = [sys.executable, "-m", "decosim.fmus._trial", str(path.resolve()), folder]
     if instantiate_only:
         cmd.insert(3, "--instantiate")
     env = dict(os.environ)
     src = str(Path(__file__).resolve().parents[2])  # the decosim being run, also from a checkout
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env
-    )
+    try:
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env
+        )
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    proc.folder = folder  # type: ignore[attr-defined]
+    return proc
 
 
 def _trial_outcome(proc: subprocess.Popen, timeout: float, what: str) -> list[str]:
-    """The problems a started trial reports (a crash or a timeout included)."""
+    """The problems a started trial reports (a crash or a timeout included); its folder removed."""
     try:
         stdout, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.communicate()
         return [f"trial run ({what}) did not finish within {timeout:g} s"]
+    finally:
+        folder = getattr(proc, "folder", None)
+        if folder:
+            shutil.rmtree(folder, ignore_errors=True)
     problems, stage = [], "start"
     for line in stdout.splitlines():
         try:
