@@ -167,7 +167,7 @@ def test_a_trial_that_crashes_or_hangs_leaves_no_folder_behind(floor_fmu, tmp_pa
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where this process and the trial
     monkeypatch.setenv("TMPDIR", str(scratch))  # make temporary folders
-    with pytest.raises(FmuError, match="crashed the trial process|did not finish within 3 s"):
+    with pytest.raises(FmuError, match=r"crashed the trial process|did not finish within 3 s"):
         fmu_inspect.check_binaries({fmu: "x.floor1"}, timeout=3.0)
     assert list(scratch.iterdir()) == []  # the extraction folder went with the trial
 
