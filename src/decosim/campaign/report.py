@@ -352,6 +352,8 @@ def _figures(ok: pd.DataFrame, mcol: str, dest: Path, by: str | None = None) -> 
     import matplotlib.pyplot as plt
     from matplotlib.colors import Normalize
 
+    from decosim.families.plotting import save_figure
+
     files = []
     axes = [
         c
@@ -393,8 +395,7 @@ def _figures(ok: pd.DataFrame, mcol: str, dest: Path, by: str | None = None) -> 
         cax = fig.add_axes((0.89, 0.2, 0.02, 0.6))
         fig.colorbar(im, cax=cax, label=label)
         path = dest / "heatmap.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        save_figure(fig, path, dpi=110)
         files.append(path)
     if axes:
         group = "variant" if "variant" in axes else axes[0]
@@ -408,7 +409,6 @@ def _figures(ok: pd.DataFrame, mcol: str, dest: Path, by: str | None = None) -> 
         plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
         fig.tight_layout()
         path = dest / "boxplot.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        save_figure(fig, path, dpi=110)
         files.append(path)
     return files

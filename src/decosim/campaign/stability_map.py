@@ -139,6 +139,8 @@ def _figure(tab: pd.DataFrame, metric: str, path: Path, groups: list[str]) -> Pa
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
+    from decosim.families.plotting import save_figure
+
     panels = list(tab.groupby(groups, sort=False, dropna=False)) if groups else [("all runs", tab)]
     ratios = tab["ratio"].to_numpy(dtype=float)
     finite = ratios[np.isfinite(ratios) & (ratios > 0)]
@@ -176,6 +178,5 @@ def _figure(tab: pd.DataFrame, metric: str, path: Path, groups: list[str]) -> Pa
     fig.subplots_adjust(left=0.08, right=0.86, bottom=0.14, top=0.86, wspace=0.35)
     cax = fig.add_axes((0.89, 0.15, 0.02, 0.7))
     fig.colorbar(im, cax=cax, label="ratio to the fault-free peak")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path

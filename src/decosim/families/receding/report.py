@@ -167,6 +167,8 @@ def figures(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from decosim.families.plotting import save_figure
+
     made = []
     for name, unplugged in (("fig-rh_peak_drift.png", False), ("fig-rh_plug_and_play.png", True)):
         if progress is not None:
@@ -191,7 +193,6 @@ def figures(
         ax.legend(fontsize=8)
         fig.tight_layout()
         path = Path(out) / name
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
+        save_figure(fig, path, dpi=120)
         made.append(path)
     return made

@@ -371,6 +371,8 @@ def detection_figures(run: Any, out: Any, progress: Any = None) -> list[Any]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from decosim.families.plotting import save_figure
+
     tau = np.asarray(run.meta["detection"]["tau"])
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -394,8 +396,7 @@ def detection_figures(run: Any, out: Any, progress: Any = None) -> list[Any]:
     fig.suptitle("Eq. 2-31 residuals |r| / threshold per observer")
     fig.tight_layout()
     path = out / "detection_residuals.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
     return [path]
 
 

@@ -247,6 +247,8 @@ def ilc_figures(run: Any, out: Path, progress: Callable[[str], None] | None = No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from decosim.families.plotting import save_figure
+
     info = run.meta.get("ilc", {})
     norms = list(info.get("error_norm", []))
     last = info.get("learned_case")
@@ -269,8 +271,7 @@ def ilc_figures(run: Any, out: Path, progress: Callable[[str], None] | None = No
     ax.legend()
     fig.tight_layout()
     paths.append(out / "ilc_error_norm.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    save_figure(fig, paths[-1], dpi=100)
     cases = [c for c in ("trial 1", last) if c in run.case_names]
     if cases:
         if progress is not None:
@@ -287,8 +288,7 @@ def ilc_figures(run: Any, out: Path, progress: Callable[[str], None] | None = No
         fig.suptitle("drift velocity: first trial and learned feedforward")
         fig.tight_layout()
         paths.append(out / "ilc_drift_velocity.png")
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
+        save_figure(fig, paths[-1], dpi=100)
     return paths
 
 

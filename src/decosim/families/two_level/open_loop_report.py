@@ -75,6 +75,8 @@ def open_loop_figures(run: Any, out: Path, progress: Callable[[str], None] | Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from decosim.families.plotting import save_figure
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     floors = list(run.meta["floors"])
@@ -92,8 +94,7 @@ def open_loop_figures(run: Any, out: Path, progress: Callable[[str], None] | Non
     fig.suptitle("open-loop LQ controls from x0: displacement relative to the ground")
     fig.tight_layout()
     paths.append(out / "open_loop_displacement.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    save_figure(fig, paths[-1], dpi=100)
     if progress is not None:
         progress("open_loop_cost_gap.png")
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -108,8 +109,7 @@ def open_loop_figures(run: Any, out: Path, progress: Callable[[str], None] | Non
     ax.legend(fontsize=8)
     fig.tight_layout()
     paths.append(out / "open_loop_cost_gap.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    save_figure(fig, paths[-1], dpi=100)
     return paths
 
 

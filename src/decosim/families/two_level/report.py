@@ -256,6 +256,8 @@ def figures(run: Any, metrics: pd.DataFrame | None, out: Path,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from decosim.families.plotting import save_figure
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
@@ -265,8 +267,7 @@ def figures(run: Any, metrics: pd.DataFrame | None, out: Path,
             progress(name)
         fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.9)
         p = out / name
-        fig.savefig(p, dpi=100)
-        plt.close(fig)
+        save_figure(fig, p, dpi=100)
         paths.append(p)
 
     ctx = _Figures(run, metrics, _floors(run), set(run.case_names), plt, save)
