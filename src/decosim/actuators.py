@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,6 +36,7 @@ from decosim.system import CaseSpec, FaultSpec, SystemSpec
 
 __all__ = [
     "CommandRange",
+    "CommandTap",
     "command_ranges",
     "command_stats",
     "merge_metrics",
@@ -180,19 +181,26 @@ def saturated_case(system: SystemSpec, assembly: Any, case: CaseSpec) -> CaseSpe
     return dataclasses.replace(case, faults=(*case.faults, *sat)) if sat else case
 
 
-def command_stats(run: Any, ranges: Mapping[str, Sequence[CommandRange]]) -> list[dict[str, Any]]:
+def command_stats(
+    run: Any, ranges: Mapping[str, Sequence[CommandRange]], streamed: Mapping[str, Any] | None = None
+) -> list[dict[str, Any]]:
     """Per case and ranged input: the demanded command's extremes and share outside the range.
 
     ``ranges`` maps case names to their :func:`command_ranges`. The demand is
     ``factor * source + offset`` at the recorded points (the recorded input
     itself where :func:`recorded` left the source out); a case without rows
-    gives no row.
+    gives no row. ``streamed`` maps a case to its rows computed while it was
+    recorded (:class:`CommandTap`); the other cases are read from ``run``.
     """
 
     rows: list[dict[str, Any]] = []
     have = set(getattr(run, "case_names", ()))
     for case, all_rs in ranges.items():
         if case not in have or not all_rs:
+            continue
+        got = (streamed or {}).get(case)
+        if got is not None:
+            rows += got
             continue
         for k in range(0, len(all_rs), _CHUNK):  # a tall building: memory bounded by one chunk
             rows += _chunk_stats(run, case, all_rs[k : k + _CHUNK])
@@ -203,6 +211,22 @@ def command_stats(run: Any, ranges: Mapping[str, Sequence[CommandRange]]) -> lis
 _CHUNK = 64
 
 
+def _demanded(r: CommandRange, columns: Any, get: Callable[[str], Any]) -> Any:
+    """The demand of ``r`` from the recorded ``columns`` (``get(name)`` reads one), or None."""
+    import numpy as np
+
+    if r.source in columns:
+        return r.factor * np.asarray(get(r.source), dtype=np.float64) + r.offset
+    if r.target in columns:  # recorded() kept it: no fault, no clip on it
+        return np.asarray(get(r.target), dtype=np.float64)
+    return None
+
+
+def _stats_row(case: str, r: CommandRange, d_min: float, d_max: float, frac: float) -> dict[str, Any]:
+    return {"case": case, "input": r.target, "low": r.low, "high": r.high,
+            "demand_min": d_min, "demand_max": d_max, "saturated_frac": frac}  # fmt: skip
+
+
 def _chunk_stats(run: Any, case: str, rs: Sequence[CommandRange]) -> list[dict[str, Any]]:
     """:func:`command_stats` rows of one case's ranged inputs ``rs``, read together."""
     import numpy as np
@@ -210,27 +234,59 @@ def _chunk_stats(run: Any, case: str, rs: Sequence[CommandRange]) -> list[dict[s
     rows: list[dict[str, Any]] = []
     frame = run.read_case(case, sorted({r.source for r in rs} | {r.target for r in rs}))
     for r in rs:
-        if not len(frame):
-            continue
-        if r.source in frame.columns:
-            d = r.factor * np.asarray(frame[r.source], dtype=np.float64) + r.offset
-        elif r.target in frame.columns:  # recorded() kept it: no fault, no clip on it
-            d = np.asarray(frame[r.target], dtype=np.float64)
-        else:
+        d = _demanded(r, frame.columns, frame.__getitem__) if len(frame) else None
+        if d is None:
             continue
         out = (d < r.low) | (d > r.high)
-        rows.append(
-            {
-                "case": case,
-                "input": r.target,
-                "low": r.low,
-                "high": r.high,
-                "demand_min": float(np.min(d)),
-                "demand_max": float(np.max(d)),
-                "saturated_frac": float(np.mean(out)),
-            }
-        )
+        rows.append(_stats_row(case, r, float(np.min(d)), float(np.max(d)), float(np.mean(out))))
     return rows
+
+
+class CommandTap:
+    """:func:`command_stats` of one case, computed while it is recorded (:mod:`decosim.taps`).
+
+    Parameters
+    ----------
+    ranges : sequence of CommandRange
+        The case's ranged inputs (:func:`command_ranges`).
+    """
+
+    def __init__(self, ranges: Sequence[CommandRange]) -> None:
+        self.ranges = tuple(ranges)
+        self.case = ""
+        self.rows = 0
+        self.failed: str | None = None
+
+    def begin(self, case: str, names: Sequence[str]) -> None:
+        """Find each range's demand among the recorded ``names``."""
+        import numpy as np
+
+        self.case, self.rows, self.failed = case, 0, None
+        where = {n: j for j, n in enumerate(names)}
+        self._used = [r for r in self.ranges if _demanded(r, where, lambda n: 0.0) is not None]
+        n = len(self._used)
+        self._min, self._max = np.full(n, np.inf), np.full(n, -np.inf)
+        self._out = np.zeros(n, dtype=np.int64)
+        self._where = where
+
+    def add(self, columns: Any, time: Any) -> None:
+        """Reduce the next rows (``columns[j]``: signal ``j``'s stored values) of every used range."""
+        import numpy as np
+
+        self.rows += len(time)
+        for k, r in enumerate(self._used):
+            d = _demanded(r, self._where, lambda n: columns[self._where[n]])
+            self._min[k] = np.minimum(self._min[k], np.min(d)) if len(d) else self._min[k]
+            self._max[k] = np.maximum(self._max[k], np.max(d)) if len(d) else self._max[k]
+            self._out[k] += int(np.count_nonzero((d < r.low) | (d > r.high)))
+
+    def result(self) -> list[dict[str, Any]] | None:
+        """The case's :func:`command_stats` rows, None for a case without rows."""
+        if self.rows == 0:
+            return None
+        n = self.rows
+        return [_stats_row(self.case, r, float(self._min[k]), float(self._max[k]), float(self._out[k] / n))
+                for k, r in enumerate(self._used)]  # fmt: skip
 
 
 def merge_metrics(metrics: Any, rows: Sequence[Mapping[str, Any]]) -> Any:

@@ -345,6 +345,8 @@ class _Run:
     asm: Any = None  # the assembly: ranged inputs of the cases (decosim.actuators)
     crashed: list[str] = field(default_factory=list)  # FmuCrash messages, the run fails at its end
     pool: Any = None  # the figure workers (decosim.figure_pool), if any
+    #: per case, what its taps computed while it was recorded (decosim.taps): "commands", "family"
+    streamed: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def every(self) -> int:
@@ -790,7 +792,8 @@ def _case(run: _Run, i: int, case: Any, bar: Any) -> str | None:
         done[0] = k
 
     name = case_file_name(i, case.name)
-    rec = ParquetRecorder(run.folder.out / "cases" / name, precision=run.precision)
+    taps = _case_taps(run, case)
+    rec = ParquetRecorder(run.folder.out / "cases" / name, precision=run.precision, taps=list(taps.values()))
     run.folder.case(case.name, status="running", started=_now_iso())
     t0 = time.perf_counter()
     error: BaseException | None = None
@@ -825,7 +828,26 @@ def _case(run: _Run, i: int, case: Any, bar: Any) -> str | None:
     }
     if rec.steps is not None:  # step = "auto": accepted/rejected steps, smallest and largest step
         entry["step_control"] = rec.steps
-    return _settle(run, case, rec, error, entry, getattr(master, "last_end", None))
+    note = _settle(run, case, rec, error, entry, getattr(master, "last_end", None))
+    run.streamed[case.name] = dict(zip(taps, rec.tap_results(), strict=True))
+    return note
+
+
+def _case_taps(run: _Run, case: Any) -> dict[str, Any]:
+    """The taps of one case (:mod:`decosim.taps`): its command ranges' and its family's metrics'."""
+    from decosim.actuators import CommandTap, command_ranges
+
+    taps: dict[str, Any] = {}
+    ranges = command_ranges(run.system, run.asm, case)
+    if ranges:
+        taps["commands"] = CommandTap(ranges)
+    fam = _family(run.system.meta, run.system.source)
+    make = getattr(fam, "case_tap", None)
+    if make is not None:
+        tap = make(open_run(run.folder.out))  # meta and gains.json, as the metrics will read them
+        if tap is not None:
+            taps["family"] = tap
+    return taps
 
 
 def _settle(
@@ -885,7 +907,8 @@ def _outputs(run: _Run, pool: Any = None) -> tuple[Any, tuple[Path, ...]]:
             est = None
             if getattr(run.system, "error_estimate", False):  # a companion run: <metric>_err
                 est = _posterior(run.system, run.selected, folder, run.master)
-            out = _family_outputs(run.system, folder, run.opts, run.asm, run.selected, est, pool)
+            out = _family_outputs(run.system, folder, run.opts, run.asm, run.selected, est, pool,
+                                  run.streamed)  # fmt: skip
             if stop.requested():  # a signal whose KeyboardInterrupt was swallowed on the way
                 # (raised inside a finaliser or a C callback, Python only prints "Exception
                 # ignored"): the run was still interrupted, and says so
@@ -918,7 +941,8 @@ def _run_case(system: Any, asm: Any, case: Any) -> Any:
 
 
 def _commands(
-    system: Any, asm: Any, selected: Sequence[Any], folder: RunFolderWriter, run: Any
+    system: Any, asm: Any, selected: Sequence[Any], folder: RunFolderWriter, run: Any,
+    streamed: Mapping[str, Any] | None = None,
 ) -> list[dict]:
     """Count the demanded commands of the ranged inputs (:mod:`decosim.actuators`); warn on stderr."""
     import sys
@@ -928,7 +952,7 @@ def _commands(
     ranges = {c.name: command_ranges(system, asm, c) for c in selected}
     if not any(ranges.values()):
         return []
-    rows = command_stats(run, ranges)
+    rows = command_stats(run, ranges, streamed)
     line = warning_line(rows, bool(getattr(system, "saturate", False)))
     if line is not None:
         print(line, file=sys.stderr)
@@ -946,10 +970,12 @@ def _family_outputs(
     selected: Sequence[Any],
     estimate: Any = None,
     pool: Any = None,
+    streamed: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> tuple[Any, tuple[Path, ...]]:
     """metrics.csv (the family's, with the command counts of :func:`_commands`) and the figures.
 
     With ``pool`` (:mod:`decosim.figure_pool`) its workers draw the figures, else this process.
+    ``streamed``: per case, what its taps computed while it was recorded (:func:`_case_taps`).
     """
     import os
 
@@ -958,7 +984,10 @@ def _family_outputs(
 
     figures, progress, log = opts.figures, opts.progress, opts.log
     run = CachedRun(open_run(folder.out))  # each case file opened once, each column read once
-    commands = _commands(system, asm, selected, folder, run)
+    streamed = streamed or {}
+    by_tap = {k: {c: r[k] for c, r in streamed.items() if r.get(k) is not None}
+              for k in ("commands", "family")}  # fmt: skip
+    commands = _commands(system, asm, selected, folder, run, by_tap["commands"])
     fam = _family(system.meta, system.source)
     if fam is None:
         if commands:  # no family: the command counts are the metrics
@@ -966,7 +995,10 @@ def _family_outputs(
             folder.save()
         return None, ()
     folder.save(phase="metrics")
-    metrics = merge_metrics(fam.metrics(run), commands)
+    if getattr(fam, "case_tap", None) is not None:
+        metrics = merge_metrics(fam.metrics(run, streamed=by_tap["family"]), commands)
+    else:
+        metrics = merge_metrics(fam.metrics(run), commands)
     if estimate is not None:  # <metric>_err beside each peak metric
         from decosim.accuracy import metric_errors
 

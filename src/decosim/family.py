@@ -62,6 +62,11 @@ class Family(Protocol):
     asked for as soon as that case's file is complete, and ``rest_jobs(run,
     metrics, out)``, the others; ``figures`` then draws the same figures as the
     two lists together.
+
+    And it may compute its metrics while each case is recorded instead of
+    reading the case files back: ``case_tap(run)`` gives a
+    :class:`decosim.taps.Tap` for one case (or None), and ``metrics(run,
+    streamed=...)`` takes ``{case: tap result}`` for the cases its taps served.
     """
 
     name: str

@@ -448,9 +448,18 @@ class ParquetRecorder:
     row_group_bytes : int, optional
         Target size of a row group in memory (default :data:`ROW_GROUP_BYTES`, with
         at least :data:`MIN_CHUNK_ROWS` rows where :data:`MAX_GROUP_BYTES` allows).
+    taps : sequence of decosim.taps.Tap, optional
+        Handed every row group as written (in the writing thread): the metrics'
+        reductions of the case without reading its file back (:mod:`decosim.taps`).
     """
 
-    def __init__(self, path: Path, precision: str = "float64", row_group_bytes: int | None = None) -> None:
+    def __init__(
+        self,
+        path: Path,
+        precision: str = "float64",
+        row_group_bytes: int | None = None,
+        taps: Sequence[Any] = (),
+    ) -> None:
         if precision not in ("float64", "float32"):
             raise ConfigError(f"record precision must be 'float64' or 'float32', got {precision!r}")
         self.path = Path(path)
@@ -480,6 +489,7 @@ class ParquetRecorder:
         self._group_rows = 1
         self._pending: Any = None  # the row group being written (a Future)
         self._pool: Any = None
+        self.taps = tuple(taps)
 
     def step_control(self, stats: dict) -> None:
         """Keep the step control's counts (``step = "auto"``) for run.json."""
@@ -517,6 +527,8 @@ class ParquetRecorder:
         except OSError as exc:
             raise self._fail(exc) from exc
         self.began = True
+        for tap in self.taps:
+            tap.begin(case, self.names)
 
     def write(self, rows: np.ndarray, times: np.ndarray | None = None) -> None:
         if self._writer is None:
@@ -565,10 +577,15 @@ class ParquetRecorder:
         """Encode and append rows ``r0 ...`` at ``times`` (None: the grid; in the writing thread)."""
         import pyarrow as pa
 
-        values = np.vstack(blocks) if len(blocks) > 1 else blocks[0]
-        n = values.shape[0]
-        cols = [_arrow(self.t0 + np.arange(r0, r0 + n) * self.dt if times is None else times)]
-        cols += [_arrow(values[:, j]) for j in range(values.shape[1])]
+        n = sum(b.shape[0] for b in blocks)
+        columns = np.empty((len(self.names), n), dtype=blocks[0].dtype)  # one contiguous row per signal
+        r = 0
+        for b in blocks:
+            columns[:, r : r + b.shape[0]] = b.T
+            r += b.shape[0]
+        time = self.t0 + np.arange(r0, r0 + n) * self.dt if times is None else times
+        cols = [_arrow(time)]
+        cols += [_arrow(columns[j]) for j in range(columns.shape[0])]
         name = self.case.encode()
         labels = pa.Array.from_buffers(
             pa.string(), 1, [None, pa.py_buffer(np.array([0, len(name)], dtype=np.int32)), pa.py_buffer(name)]
@@ -579,6 +596,16 @@ class ParquetRecorder:
             self._writer.write_table(table, row_group_size=n)
         except OSError as exc:
             raise self._fail(exc) from exc
+        if self.taps:
+            from decosim.taps import feed
+
+            feed(self.taps, columns, time)
+
+    def tap_results(self) -> list[Any]:
+        """Each tap's result over the rows written (None where it cannot serve the case)."""
+        from decosim.taps import results
+
+        return results(self.taps, self.rows if self.ended else -1)  # every row on disk once ended
 
     def _stop_thread(self) -> None:
         if self._pool is not None:

@@ -51,11 +51,19 @@ class BuildingFamily:
 
     name = "building"
 
-    def metrics(self, run: Any) -> Any:
-        """Per case and storey criteria (:func:`.metrics.compute_metrics`)."""
+    def metrics(self, run: Any, streamed: Any = None) -> Any:
+        """Per case and storey criteria (:func:`.metrics.compute_metrics`); ``streamed``: the taps' cases."""
         from decosim.families.building.metrics import compute_metrics
 
-        return compute_metrics(run)
+        return compute_metrics(run, streamed)
+
+    def case_tap(self, run: Any) -> Any:
+        """The criteria of one case computed while it is recorded (:class:`.streamed.BuildingTap`)."""
+        from decosim.families.building.metrics import layout
+        from decosim.families.building.streamed import BuildingTap
+
+        lay = layout(run)
+        return BuildingTap(lay) if lay is not None else None
 
     def figures(
         self, run: Any, metrics: Any, out: Path, progress: Callable[[str], None] | None = None

@@ -57,7 +57,7 @@ import pandas as pd
 
 from decosim.records import G
 
-__all__ = ["CRITERIA", "FrameRun", "building_metrics", "compute_metrics", "read_columns"]
+__all__ = ["CRITERIA", "FrameRun", "Layout", "building_metrics", "compute_metrics", "layout", "read_columns"]
 
 #: name -> description of the normalised benchmark criteria (columns ``<name>_norm``)
 CRITERIA = {
@@ -195,17 +195,11 @@ def _series_metrics(
 
 
 def _case_metrics(
-    run: Any,
-    case: str,
-    floors: Sequence[str],
-    heights: np.ndarray,
-    masses: np.ndarray | None,
-    c_abs: np.ndarray,
-    drift_damper: bool,
-    sliding: Mapping[str, tuple[str, float]],
-    known: set[str] | None = None,
+    run: Any, case: str, lay: Layout, known: set[str] | None = None
 ) -> tuple[list[dict[str, Any]], dict[str, float]]:
     """Per-storey rows and per-case series reductions of one case (read in chunks of floors)."""
+    floors, heights, masses, c_abs = lay.floors, lay.heights, lay.masses, lay.c_abs
+    drift_damper, sliding = lay.drift_damper, lay.sliding
     n = len(floors)
     rows: list[dict[str, Any]] = []
     base = None  # base shear series
@@ -272,7 +266,38 @@ def _case_metrics(
     return rows, _series_metrics(base, base_ok, t, power_sum)
 
 
-def compute_metrics(run: Any) -> pd.DataFrame | None:
+@dataclass(frozen=True)
+class Layout:
+    """What the metrics need of a building run besides its rows (from ``meta`` and gains.json)."""
+
+    floors: tuple[str, ...]
+    heights: np.ndarray
+    masses: np.ndarray | None
+    c_abs: np.ndarray
+    drift_damper: bool
+    sliding: Mapping[str, tuple[str, float]]  # floor -> (its ISMC, beta)
+
+
+def layout(run: Any) -> Layout | None:
+    """The :class:`Layout` of ``run`` (its ``meta`` and ``designs``), None without floors."""
+    meta = run.meta
+    floors = tuple(meta.get("floors", []))
+    if not floors:
+        return None
+    n = len(floors)
+    heights = _meta_list(meta, "storey_heights_m", n, 3.0)
+    c_abs = _meta_list(meta, "damping_abs_N_s_per_m", n, 0.0)
+    assert heights is not None and c_abs is not None
+    sliding = {
+        str(d["plant"]): (name, float(d["beta"]))
+        for name, d in (run.designs or {}).items()
+        if isinstance(d, Mapping) and "beta" in d and "plant" in d
+    }
+    drift_damper = str(meta.get("damper_geometry", "thesis")) == "drift"
+    return Layout(floors, heights, _meta_list(meta, "masses_kg", n, None), c_abs, drift_damper, sliding)
+
+
+def compute_metrics(run: Any, streamed: Mapping[str, Any] | None = None) -> pd.DataFrame | None:
     """Per case and storey metrics of a building run (module docstring), or None.
 
     Parameters
@@ -284,6 +309,10 @@ def compute_metrics(run: Any) -> pd.DataFrame | None:
         ``meta.damper_geometry`` (``"drift"`` or ``"thesis"``, default thesis, as
         files written before the option existed) and ``meta.uncontrolled_case``;
         ``designs`` (gains.json) gives each controller's plant and ``beta``.
+    streamed : mapping, optional
+        Case name -> ``(rows, series)`` computed while the case was recorded
+        (:class:`decosim.families.building.streamed.BuildingTap`); the other
+        cases are read from ``run``.
 
     Returns
     -------
@@ -292,33 +321,21 @@ def compute_metrics(run: Any) -> pd.DataFrame | None:
         total power, J criteria) repeat on every row of the case.
         None when the run has no floors.
     """
-    meta = run.meta
-    floors = list(meta.get("floors", []))
-    if not floors:
+    lay = layout(run)
+    if lay is None:
         return None
-    n = len(floors)
-    heights = _meta_list(meta, "storey_heights_m", n, 3.0)
-    masses = _meta_list(meta, "masses_kg", n, None)
-    c_abs = _meta_list(meta, "damping_abs_N_s_per_m", n, 0.0)
-    assert heights is not None and c_abs is not None
-    drift_damper = str(meta.get("damper_geometry", "thesis")) == "drift"
-    sliding = {
-        str(d["plant"]): (name, float(d["beta"]))
-        for name, d in (run.designs or {}).items()
-        if isinstance(d, Mapping) and "beta" in d and "plant" in d
-    }
     cols = getattr(run, "columns", None)
     known = set(cols) if cols is not None else None
+    streamed = streamed or {}
     frames = []
-    per_case: dict[str, dict[str, float]] = {}
     for case in run.case_names:
-        rows, series = _case_metrics(run, case, floors, heights, masses, c_abs, drift_damper, sliding, known)
+        got = streamed.get(case)
+        rows, series = got if got is not None else _case_metrics(run, case, lay, known)
         if not rows:
             continue
         df = pd.DataFrame(rows)
         for k, v in series.items():
             df[k] = v
-        per_case[case] = series
         frames.append(df)
     if not frames:
         return None
@@ -327,7 +344,7 @@ def compute_metrics(run: Any) -> pd.DataFrame | None:
     # pre-unit names [m] that decosim.campaign summarises (same values)
     out["max_abs_drift"] = out["peak_drift_m"]
     out["max_abs_x"] = out["peak_displacement_m"]
-    _add_criteria(out, meta, masses)
+    _add_criteria(out, run.meta, lay.masses)
     return out
 
 
