@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -132,6 +133,14 @@ def read_backs(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     return seen
 
 
+def _entry(out: Path, case: str) -> Any:
+    """The case's entry in run.json, as attributes."""
+    import json
+    from types import SimpleNamespace
+
+    return SimpleNamespace(**json.loads((out / "run.json").read_text())["cases"][case])
+
+
 def _reference(out: Path) -> pd.DataFrame:
     """The metrics of the run folder ``out`` read back from its case files."""
     run = open_run(out)
@@ -149,6 +158,7 @@ def test_a_run_s_metrics_come_from_its_taps_and_equal_the_read_back(tmp_path: Pa
     run = open_run(tmp_path / "r")
     assert pq.ParquetFile(run.cases[cases[0]].file).num_row_groups == 2
     ranges = {c: [CommandRange(f"floor{i}.u", 0.0, 2.25, f"ctrl{i}.u") for i in (1, 2, 3)] for c in cases}
+    assert {c.metrics for c in [_entry(tmp_path / "r", n) for n in cases]} == {"recorded"}
     counts = pd.DataFrame(command_stats(run, ranges))
     assert (res.metrics["u_demand_max"].to_numpy() == counts["demand_max"].to_numpy()).all()
 
@@ -165,6 +175,7 @@ def test_a_tap_that_fails_or_cannot_serve_leaves_the_metrics_to_the_read_back(
     one = [system.cases[1].name]
     res = run_system(system, tmp_path / "a", cases=one, figures=False, progress=False, log=lambda s: None)
     assert read_backs == one  # its criteria read back; its command counts streamed
+    assert _entry(tmp_path / "a", one[0]).metrics == "read back from the case file (family: ValueError: no)"
     ref = _reference(tmp_path / "a")
     pd.testing.assert_frame_equal(res.metrics[list(ref.columns)], ref)
     monkeypatch.setattr(BuildingTap, "add", add)
@@ -174,5 +185,7 @@ def test_a_tap_that_fails_or_cannot_serve_leaves_the_metrics_to_the_read_back(
     res = run_system(parse_system(table), tmp_path / "b", cases=one, figures=False, progress=False,
                      log=lambda s: None)  # fmt: skip
     assert one[0] in read_backs
+    why = "family: the recorded signals are not all it needs"
+    assert _entry(tmp_path / "b", one[0]).metrics == f"read back from the case file ({why})"
     ref = _reference(tmp_path / "b")
     pd.testing.assert_frame_equal(res.metrics[list(ref.columns)], ref)

@@ -828,9 +828,23 @@ def _case(run: _Run, i: int, case: Any, bar: Any) -> str | None:
     }
     if rec.steps is not None:  # step = "auto": accepted/rejected steps, smallest and largest step
         entry["step_control"] = rec.steps
+    streamed = dict(zip(taps, rec.tap_results(), strict=True))
+    if taps and entry["file"] is not None:
+        entry["metrics"] = _metrics_source(taps, streamed)
     note = _settle(run, case, rec, error, entry, getattr(master, "last_end", None))
-    run.streamed[case.name] = dict(zip(taps, rec.tap_results(), strict=True))
+    run.streamed[case.name] = streamed
     return note
+
+
+def _metrics_source(taps: Mapping[str, Any], streamed: Mapping[str, Any]) -> str:
+    """How the case's metrics are computed, for run.json: ``recorded``, or read back and why."""
+    why = []
+    for key, tap in taps.items():
+        if streamed.get(key) is None:
+            failed = getattr(tap, "failed", None)
+            lacks = "no rows" if not getattr(tap, "rows", 0) else "the recorded signals are not all it needs"
+            why.append(f"{key}: {failed or lacks}")
+    return "recorded" if not why else "read back from the case file (" + "; ".join(why) + ")"
 
 
 def _case_taps(run: _Run, case: Any) -> dict[str, Any]:
