@@ -347,6 +347,7 @@ class _Run:
     pool: Any = None  # the figure workers (decosim.figure_pool), if any
     #: per case, what its taps computed while it was recorded (decosim.taps): "commands", "family"
     streamed: dict[str, dict[str, Any]] = field(default_factory=dict)
+    read_back: dict[str, Any] = field(default_factory=dict)  # the folder's meta and designs, read once
 
     @property
     def every(self) -> int:
@@ -858,7 +859,9 @@ def _case_taps(run: _Run, case: Any) -> dict[str, Any]:
     fam = _family(run.system.meta, run.system.source)
     make = getattr(fam, "case_tap", None)
     if make is not None:
-        tap = make(open_run(run.folder.out))  # meta and gains.json, as the metrics will read them
+        if "run" not in run.read_back:  # meta and gains.json as the metrics will read them, once
+            run.read_back["run"] = open_run(run.folder.out)
+        tap = make(run.read_back["run"])
         if tap is not None:
             taps["family"] = tap
     return taps

@@ -17,9 +17,9 @@ case starts and ends (per case: ``pending``, ``running``, ``completed``,
 ``ended``, ``failed`` or ``interrupted``, with rows, seconds, file, error, the
 engine that ran it (``engine``: ``python`` or ``native``) and, when ``auto``
 chose Python, why (``engine_note``); how its metrics are computed (``metrics``:
-``recorded`` by :mod:`decosim.taps`, or read back from the file and why)) and ends as ``completed``, ``ended``,
-``failed`` (with the error) or ``interrupted`` (SIGINT / SIGTERM: the current
-case ends at the next block of rows, which are kept). ``ended``: a unit asked
+``recorded`` by :mod:`decosim.taps`, or read back from the file and why)) and
+ends as ``completed``, ``ended``, ``failed`` (with the error) or ``interrupted``
+(SIGINT / SIGTERM: the current case ends at the next block of rows, which are kept). ``ended``: a unit asked
 to end the case early (an FMU's ``fmi2Discard`` with ``fmi2Terminated``,
 :class:`~decosim.errors.RunEnded`); the case's entry names it (``ended_by``,
 ``ended_at`` [s], ``message``: ``"ended by <unit> at t = ..."``), its rows up
