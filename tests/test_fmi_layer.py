@@ -105,3 +105,31 @@ def test_parameter_checks_do_not_load_fmpys_binary_loader() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def _extract_in_child(path: str, queue) -> None:
+    from decosim.fmi.archive import extract_once
+
+    queue.put(extract_once(Path(path)))
+
+
+@pytest.mark.parametrize("method", ["fork", "forkserver"])
+def test_a_multiprocessing_child_removes_the_folders_it_extracted_and_only_those(
+    tmp_path: Path, floor_fmu: Path, method: str
+) -> None:
+    import multiprocessing
+
+    from decosim.fmi.archive import extract_once
+
+    ours = Path(extract_once(floor_fmu))  # this process's folder, inherited by a forked child
+    fmu = tmp_path / "floor.fmu"  # a path of its own: the child extracts it afresh
+    shutil.copy(floor_fmu, fmu)
+    ctx = multiprocessing.get_context(method)
+    queue = ctx.Queue()
+    child = ctx.Process(target=_extract_in_child, args=(str(fmu), queue))
+    child.start()
+    theirs = Path(queue.get(timeout=60))
+    child.join(60)
+    assert child.exitcode == 0 and theirs != ours
+    assert not theirs.exists()  # the child left by os._exit: no atexit, its finalisers removed it
+    assert (ours / "modelDescription.xml").is_file()  # the parent's folder is untouched

@@ -562,7 +562,7 @@ def test_a_binary_that_crashes_its_case_leaves_no_extracted_folder_behind(fmus, 
     code, _ = _run(tmp_path, _system(tmp_path, bad, fmus["ball"]), "native")
     assert code == 3
     made = {p for p in scratch.iterdir() if p.name.startswith("decosim-fmu-")}
-    ours = {Path(f) for f in archive._EXTRACTED.values()}
+    ours = {Path(f) for f, _ in archive._EXTRACTED.values()}
     # every extraction folder is this process's, removed at its exit: one the crashed case's
     # process had made itself would stay behind
     assert made and made <= ours

@@ -33,9 +33,13 @@ it, and bounds it at the coarser ``h``.
 
 from __future__ import annotations
 
+import atexit
 import math
+import shutil
+import tempfile
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -216,6 +220,15 @@ def bench_sets() -> dict:
 _EXTRACTED: dict[str, str] = {}
 
 
+def _unzipped(path: Path) -> str:
+    """``path`` extracted once per test process, into a folder removed at its exit."""
+    if str(path) not in _EXTRACTED:
+        folder = tempfile.mkdtemp(prefix="decosim-test-fmu-")
+        atexit.register(shutil.rmtree, folder, True)
+        _EXTRACTED[str(path)] = extract(str(path), unzipdir=folder)
+    return _EXTRACTED[str(path)]
+
+
 def run_alone(
     path,
     inputs: Mapping[str, tuple[float, float]],
@@ -231,7 +244,7 @@ def run_alone(
     Returns the time grid, the states at every point and the state names.
     """
     md = read_model_description(str(path))
-    unzip = _EXTRACTED.setdefault(str(path), extract(str(path)))
+    unzip = _unzipped(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     states = [u.variable.derivative.name for u in md.derivatives]
     s = FMU2Slave(
@@ -365,7 +378,7 @@ def test_fmu_rejects_an_out_of_range_parameter(fmus, model: str, name: str, valu
     vr = {v.name: v.valueReference for v in md.modelVariables}
     s = FMU2Slave(
         guid=md.guid,
-        unzipDirectory=_EXTRACTED.setdefault(str(path), extract(str(path))),
+        unzipDirectory=_unzipped(path),
         modelIdentifier=md.coSimulation.modelIdentifier,
         instanceName="bounds",
     )

@@ -75,8 +75,16 @@ def _decosim(ssp: Path):
 _TOL = {"passive": 1e-6, "semi-active": 1e-3}
 
 
+@pytest.fixture
+def fmpy_temp(tmp_path, monkeypatch):
+    """FMPy's ``simulate_ssp`` leaves the archive it unzips in the temporary directory: the test's."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+
+
 @pytest.mark.parametrize("case", ["passive", "semi-active"])
-def test_fmpy_runs_the_exported_closed_loop(exported, case):
+def test_fmpy_runs_the_exported_closed_loop(exported, case, fmpy_temp):
     """FMPy's row k holds the outputs after the step from t_k, i.e. at t_(k+1)."""
     from fmpy.ssp.simulation import simulate_ssp
 
@@ -88,7 +96,7 @@ def test_fmpy_runs_the_exported_closed_loop(exported, case):
     np.testing.assert_allclose(_peak_drifts(theirs), expected, rtol=_TOL[case])
 
 
-def test_the_exported_controllers_act(exported):
+def test_the_exported_controllers_act(exported, fmpy_temp):
     """The semi-active archive's controllers change the response (else the test above is empty)."""
     from fmpy.ssp.simulation import simulate_ssp
 
@@ -102,7 +110,7 @@ def test_the_exported_controllers_act(exported):
 
 
 _LIBCOSIM = r"""
-import json, sys, tempfile, zipfile
+import atexit, json, shutil, sys, tempfile, zipfile
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 log_output_level(CosimLogLevel.ERROR)
 from libcosimpy.CosimEnums import CosimVariableType
@@ -110,6 +118,7 @@ from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimObserver import CosimObserver
 ssp, stop, h, var = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
 folder = tempfile.mkdtemp()
+atexit.register(shutil.rmtree, folder, True)
 zipfile.ZipFile(ssp).extractall(folder)
 ex = CosimExecution.from_ssp_file(folder, step_size=round(h * 1e9))  # nanoseconds
 n = round(stop / h)

@@ -20,7 +20,9 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import shutil
 import tempfile
+import weakref
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -106,11 +108,14 @@ class CosimTrial:
 
     ``u`` and ``y`` are ``n x 3`` on the grid ``k * step`` (``n = stop / step + 1``);
     ``y`` are the drift velocities ``v_i - v_{i-1}``. The CSVs go into ``folder``
-    (a temporary folder when None).
+    (a temporary folder when None, removed when the trial is).
     """
 
     def __init__(self, folder: Path | None = None, *, engine: str = "auto", **table: Any) -> None:
-        self.folder = Path(folder) if folder is not None else Path(tempfile.mkdtemp(prefix="decosim-ilc-"))
+        if folder is None:  # a folder of its own, removed with the trial
+            folder = Path(tempfile.mkdtemp(prefix="decosim-ilc-"))
+            weakref.finalize(self, shutil.rmtree, folder, True)
+        self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.table_options = table
         self.engine = engine
