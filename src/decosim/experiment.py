@@ -1012,10 +1012,8 @@ def _family_outputs(
             folder.save()
         return None, ()
     folder.save(phase="metrics")
-    if getattr(fam, "case_tap", None) is not None:
-        metrics = merge_metrics(fam.metrics(run, streamed=by_tap["family"]), commands)
-    else:
-        metrics = merge_metrics(fam.metrics(run), commands)
+    taps = {"streamed": by_tap["family"]} if getattr(fam, "case_tap", None) is not None else {}
+    metrics = merge_metrics(fam.metrics(run, **taps), commands)
     if estimate is not None:  # <metric>_err beside each peak metric
         from decosim.accuracy import metric_errors
 

@@ -49,6 +49,7 @@ class BuildingTap:
         floors, sliding = self.lay.floors, self.lay.sliding
         want = {s: [f"{fl}.{s}" for fl in floors] for s in _SIGNALS}
         self._held = [i for i, fl in enumerate(floors) if fl in sliding]
+        self._beta = np.array([sliding[floors[i]][1] for i in self._held])[:, None]
         want["sigma"] = [f"{sliding[floors[i]][0]}.sigma" for i in self._held]
         want["u_ism"] = [f"{sliding[floors[i]][0]}.u_ism" for i in self._held]
         if any(c not in where for cols in want.values() for c in cols):
@@ -102,10 +103,9 @@ class BuildingTap:
         self._umax = np.maximum(self._umax, np.max(u, axis=1))
         if self._held:
             sig = columns[ix["sigma"]].astype(np.float64)
-            beta = np.array([lay.sliding[lay.floors[i]][1] for i in self._held])
             self._acted |= np.any(columns[ix["u_ism"]] != 0, axis=1)
             self._finite |= ~np.all(np.isnan(sig), axis=1)
-            self._inside += np.sum(np.abs(sig) <= beta[:, None], axis=1)
+            self._inside += np.sum(np.abs(sig) <= self._beta, axis=1)
 
     def _damper(self, f: np.ndarray, stroke: np.ndarray, rate: np.ndarray, time: np.ndarray) -> None:
         """Damper force, stroke, power ``f * rate`` and its integral over the rows."""
