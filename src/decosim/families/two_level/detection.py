@@ -168,7 +168,8 @@ def simulate(record: str = "builtin:elcentro-1940-ns", stop: float = 10.0,
         table = detection_table(record, stop, fault.decosim_faults(table["connections"]), floors)
     system = parse_system(table)
     asm = assemble(system)
-    with Master(asm.units, system.connections, system.step, system.scheme, system.record, system.inputs) as m:
+    with Master(asm.units, system.connections, system.step, system.scheme, system.record, system.inputs,
+                controller_outputs=system.controller_outputs) as m:  # fmt: skip
         res = m.run(system.stop, system.cases[0], system.faults)
         floors = list(system.meta["floors"])
         obs = observers({u.name: u for u in asm.units}, floors, system.step)

@@ -135,7 +135,7 @@ class CosimTrial:
         system = parse_system(table)
         asm = assemble(system)
         with Master(asm.units, system.connections, system.step, system.scheme, system.record, system.inputs,
-                    engine=self.engine) as m:  # fmt: skip
+                    engine=self.engine, controller_outputs=system.controller_outputs) as m:  # fmt: skip
             res = m.run(system.stop, system.cases[0], system.faults)
         return asm, res
 
