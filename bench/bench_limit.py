@@ -18,7 +18,9 @@ Systems:
   filter FMU with direct feedthrough (both written here as Modelica and built
   with :func:`decosim.fmus.build.build_fmu`);
 - ``building-N``: ``decosim new building --floors N``, its ``passive`` case
-  (N Floor FMUs and the El Centro record, controllers disabled).
+  (N Floor FMUs and the El Centro record, controllers disabled) and its
+  ``semi-active`` case (an ISMC controller on every floor: N symbolic laws
+  more, which the host runs through the same generated C as decosim's kernel).
 
 Before timing, the host's last output values are compared with those of
 decosim's native engine on the same plan (the ``max diff`` column: 0 when the
@@ -37,7 +39,7 @@ It is reported per communication step and per FMU step, with
 the paired ratio decosim / bare (median over the repetitions of the ratio
 within one repetition, min-max beside it), by the wall clock and by CPU time
 (user + system of the process and its children; steadier when other jobs
-share the cores). The start-up of ``decosim run`` scatters by about 0.1-0.3 s
+share the cores). The start-up of ``decosim run`` scatters by about 0.1-0.6 s
 from run to run, hence the long default runs. The runs use a private
 ``DECOSIM_CACHE`` (FMUs, native kernel, designs), filled by one warm-up run
 per system, so other jobs sharing a cache cannot evict or rewrite its entries
@@ -70,7 +72,9 @@ import numpy as np
 from fmpy import extract
 
 from decosim.assembly import assemble
+from decosim.engine.native import law_library
 from decosim.engine.plan import RunPlan
+from decosim.engine.protocol import NativeLaw, NativeTiming
 from decosim.fmu_unit import FmuUnit
 from decosim.fmus.build import build_fmu, fmi_headers
 from decosim.master import Master
@@ -223,13 +227,43 @@ def _fmu_lines(p: Any, plan: RunPlan, tmp: Path, extracted: dict[Path, Path]) ->
     return lines
 
 
+def _law_lines(p: Any, plan: RunPlan) -> list[str]:
+    """The plan-file lines of one symbolic law (see bare_host.c): its generated C, as the kernel calls it."""
+    p.unit.initialize(plan.t0, plan.stop)
+    d = p.unit.native_descriptor(NativeTiming(plan.t0, plan.stop, plan.step, plan.n_steps))
+    if not isinstance(d, NativeLaw):
+        raise SystemExit(f"{p.name}: the bare host runs FMUs, records and symbolic laws only ({d})")
+    law = d.law
+    lib = law_library(law)
+    out_name, upd_name = lib.names
+    n_in = len(p.bound)
+    fac = p.factor if p.factor is not None else np.ones(n_in)
+    ofs = p.offset if p.offset is not None else np.zeros(n_in)
+    index = {n: i for i, n in enumerate(law.inputs)}
+    lines = [
+        f"2 {lib.path} {out_name} {upd_name} {lib.sz_arg} {lib.sz_res} {lib.sz_iw} {lib.sz_w}",
+        f"{len(law.inputs)} {len(law.states)} {len(law.p)} {p.outputs.start} {len(p.unit.outputs)} "
+        f"{int(p.continuous)} {int(p.feedthrough)}",
+        str(n_in),
+    ]
+    for j, name in enumerate(p.bound):
+        lines.append(f"{int(p.sources[j])} {float(fac[j])!r} {float(ofs[j])!r} {index[name]}")
+    for values in (d.inputs, d.state, law.p):
+        lines.append(" ".join(repr(float(v)) for v in np.asarray(values, dtype=float).ravel()))
+    return lines
+
+
 def write_plan(plan: RunPlan, tmp: Path, path: Path) -> int:
     """Write the bare host's plan file of ``plan``; returns the number of FMUs."""
     lines = [f"{plan.n_steps + 1} {plan.step!r} {plan.t0!r} {int(plan.jacobi)} {len(plan.units)} {plan.size}"]
     n_fmus = 0
     extracted: dict[Path, Path] = {}
     for p in plan.units:
+        if p.faults:
+            raise SystemExit(f"{p.name}: the bare host applies no faults (run a case without them)")
         if isinstance(p.unit, FmuUnit):
+            if not p.continuous:
+                raise SystemExit(f"{p.name}: the bare host steps FMUs with continuous outputs only")
             lines.append("0")
             lines += _fmu_lines(p, plan, tmp / path.stem, extracted)
             n_fmus += 1
@@ -238,7 +272,7 @@ def write_plan(plan: RunPlan, tmp: Path, path: Path) -> int:
             lines.append(f"1 {p.outputs.start} {len(values)}")
             lines.append(" ".join(repr(float(v)) for v in values))
         else:
-            raise SystemExit(f"{p.name}: only FMUs and records run in the bare host (disable it in the case)")
+            lines += _law_lines(p, plan)
     lines.append(f"{len(plan.visits)} " + " ".join(f"{v.unit} {int(v.sets_inputs)}" for v in plan.visits))
     for seq in (plan.held, plan.refresh, plan.step_order):
         lines.append(f"{len(seq)} " + " ".join(map(str, seq)))
@@ -270,7 +304,7 @@ def prepare(
             engine="native",
         )
         plan = master.plan(stop, case, system.faults, every=getattr(system, "record_every", 1))
-        path = tmp / f"{system_file.stem}.plan"
+        path = tmp / f"{system_file.stem}-{case.name}.plan"  # one per case: a system has several
         n_fmus = write_plan(plan, tmp, path)
         every = getattr(system, "record_every", 1)
         result = master.run(stop, case, system.faults, every=every)
@@ -427,12 +461,24 @@ def main(argv: list[str] | None = None) -> int:
         "--floors", type=int, nargs="*", default=[10, 100], help="building sizes (default: 10 100)"
     )
     p.add_argument("--repeat", type=int, default=3, help="repetitions (default: 3)")
-    p.add_argument("--two-stop", type=float, nargs=2, default=[50.0, 1000.0], metavar=("SHORT", "LONG"))
+    # 3000 s: the marginal stepping (about 1 s) well above the start-up's scatter (0.1-0.6 s)
+    p.add_argument("--two-stop", type=float, nargs=2, default=[50.0, 3000.0], metavar=("SHORT", "LONG"))
     # both lengths beyond the 10-storey building's slowest period (2.44 s), so that both runs
-    # make the a-priori accuracy estimate (its cost grows with the run) and it does not bias the margin
-    p.add_argument("--building-stop", type=float, nargs=2, default=[3.0, 22.0], metavar=("SHORT", "LONG"))
+    # make the a-priori accuracy estimate (its cost grows with the run) and it does not bias the
+    # margin; by default the long run is 5000 / N s within 22 ... 200 s (200 s at 10 storeys, 50 s
+    # at 100, 22 s at 1000: 1-3 s of marginal stepping, above the start-up's scatter; the record
+    # is zero after its 53.7 s)
     p.add_argument(
-        "--inner", type=int, default=2, help="decosim runs of each length per repetition, best kept"
+        "--building-stop", type=float, nargs=2, metavar=("SHORT", "LONG"), help="default: 3 s and 5000/N s"
+    )
+    p.add_argument(
+        "--inner", type=int, default=3, help="decosim runs of each length per repetition, best kept"
+    )
+    p.add_argument(
+        "--cases",
+        nargs="+",
+        default=["passive", "semi-active"],
+        help="building cases (default: passive, and semi-active: ISMC on every floor)",
     )
     p.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="clock of the per-step columns")
     p.add_argument("--markdown", type=Path, help="also write the table to this file")
@@ -456,8 +502,10 @@ def main(argv: list[str] | None = None) -> int:
         exe = compile_host(tmp)
         systems = [("two-fmu", two_fmu_system(tmp, args.two_stop[1]), None, args.two_stop)]
         for n in args.floors:
-            path = building_system(tmp, n, args.building_stop[1])
-            systems.append((f"building-{n} passive", path, "passive", args.building_stop))
+            stops = args.building_stop or (3.0, min(max(5000.0 / n, 22.0), 200.0))
+            path = building_system(tmp, n, stops[1])
+            for case in args.cases:
+                systems.append((f"building-{n} {case}", path, case, tuple(stops)))
         rows = prepare_rows(systems, exe, tmp)
         measure(rows, exe, tmp, args.repeat, args.inner)
     header["load_after"] = _load()

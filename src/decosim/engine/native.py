@@ -362,6 +362,8 @@ class LawLibrary:
         whatever its gains, which are parameters).
     output, update : int
         Addresses of ``decosim_law_output`` and ``decosim_law_update``.
+    names : tuple of str
+        The two functions' symbol names (output, update) in the shared object.
     sz_arg, sz_res, sz_iw, sz_w : int
         Work-vector lengths that serve both functions.
     """
@@ -373,6 +375,7 @@ class LawLibrary:
     sz_res: int
     sz_iw: int
     sz_w: int
+    names: tuple[str, str] = ("", "")
     handle: Any = None
 
 
@@ -422,6 +425,7 @@ def law_library(law: Any) -> LawLibrary:
             sz_res=max(1, r_o, r_u),
             sz_iw=max(1, i_o, i_u),
             sz_w=max(1, w_o, w_u),
+            names=(out_name, upd_name),
             handle=dll,
         )
         _LOADED[path] = lib

@@ -872,7 +872,7 @@ def building_file(
         out += [
             "",
             "[record]",
-            f"# every {every}th step: {len(system['record']['signals'])} signals x "
+            f"# one step in {every} recorded: {len(system['record']['signals'])} signals x "
             f"{len(system['cases'])} cases at every step",
             f"# would exceed the {RECORD_LIMIT:.0e} recorded values a run takes",
             f"every = {every}",
