@@ -290,8 +290,11 @@ def prepare(
     from decosim's native engine run in this process.
     """
     system = load_system(system_file)
-    cases = [c for c in system.cases if c.name == case_name] or [*system.cases[:1], CaseSpec("nominal")]
-    case = cases[0]
+    cases = [c for c in system.cases if c.name == case_name]
+    if case_name and not cases:
+        names = ", ".join(c.name for c in system.cases)
+        raise SystemExit(f"{system_file}: no case {case_name!r} (cases: {names})")
+    case = (cases or [*system.cases[:1], CaseSpec("nominal")])[0]
     asm = assemble(system)
     try:
         master = Master(
