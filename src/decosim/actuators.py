@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -211,15 +211,19 @@ def command_stats(
 _CHUNK = 64
 
 
-def _demanded(r: CommandRange, columns: Any, get: Callable[[str], Any]) -> Any:
-    """The demand of ``r`` from the recorded ``columns`` (``get(name)`` reads one), or None."""
+def _demand_column(r: CommandRange, columns: Any) -> str | None:
+    """The recorded column ``r``'s demand is computed from (its source, else its input), or None."""
+    if r.source in columns:
+        return r.source
+    return r.target if r.target in columns else None  # recorded() kept it: no fault, no clip on it
+
+
+def _demanded(r: CommandRange, column: str, values: Any) -> Any:
+    """The demand of ``r`` from the recorded ``values`` of ``column`` (:func:`_demand_column`)."""
     import numpy as np
 
-    if r.source in columns:
-        return r.factor * np.asarray(get(r.source), dtype=np.float64) + r.offset
-    if r.target in columns:  # recorded() kept it: no fault, no clip on it
-        return np.asarray(get(r.target), dtype=np.float64)
-    return None
+    d = np.asarray(values, dtype=np.float64)
+    return r.factor * d + r.offset if column == r.source else d
 
 
 def _stats_row(case: str, r: CommandRange, d_min: float, d_max: float, frac: float) -> dict[str, Any]:
@@ -234,9 +238,10 @@ def _chunk_stats(run: Any, case: str, rs: Sequence[CommandRange]) -> list[dict[s
     rows: list[dict[str, Any]] = []
     frame = run.read_case(case, sorted({r.source for r in rs} | {r.target for r in rs}))
     for r in rs:
-        d = _demanded(r, frame.columns, frame.__getitem__) if len(frame) else None
-        if d is None:
+        column = _demand_column(r, frame.columns)
+        if column is None or not len(frame):
             continue
+        d = _demanded(r, column, frame[column])
         out = (d < r.low) | (d > r.high)
         rows.append(_stats_row(case, r, float(np.min(d)), float(np.max(d)), float(np.mean(out))))
     return rows
@@ -263,19 +268,19 @@ class CommandTap:
 
         self.case, self.rows, self.failed = case, 0, None
         where = {n: j for j, n in enumerate(names)}
-        self._used = [r for r in self.ranges if _demanded(r, where, lambda n: 0.0) is not None]
+        used = [(r, _demand_column(r, where)) for r in self.ranges]
+        self._used = [(r, c, where[c]) for r, c in used if c is not None]  # range, column, its index
         n = len(self._used)
         self._min, self._max = np.full(n, np.inf), np.full(n, -np.inf)
         self._out = np.zeros(n, dtype=np.int64)
-        self._where = where
 
     def add(self, columns: Any, time: Any) -> None:
         """Reduce the next rows (``columns[j]``: signal ``j``'s stored values) of every used range."""
         import numpy as np
 
         self.rows += len(time)
-        for k, r in enumerate(self._used):
-            d = _demanded(r, self._where, lambda n: columns[self._where[n]])
+        for k, (r, column, j) in enumerate(self._used):
+            d = _demanded(r, column, columns[j])
             self._min[k] = np.minimum(self._min[k], np.min(d)) if len(d) else self._min[k]
             self._max[k] = np.maximum(self._max[k], np.max(d)) if len(d) else self._max[k]
             self._out[k] += int(np.count_nonzero((d < r.low) | (d > r.high)))
@@ -286,7 +291,7 @@ class CommandTap:
             return None
         n = self.rows
         return [_stats_row(self.case, r, float(self._min[k]), float(self._max[k]), float(self._out[k] / n))
-                for k, r in enumerate(self._used)]  # fmt: skip
+                for k, (r, _, _) in enumerate(self._used)]  # fmt: skip
 
 
 def merge_metrics(metrics: Any, rows: Sequence[Mapping[str, Any]]) -> Any:

@@ -24,7 +24,19 @@ __all__ = ["Tap", "feed", "results"]
 
 
 class Tap(Protocol):
-    """What a :class:`~decosim.rundir.ParquetRecorder` calls for each case it writes."""
+    """What a :class:`~decosim.rundir.ParquetRecorder` calls for each case it writes.
+
+    Attributes
+    ----------
+    rows : int
+        Rows seen since :meth:`begin`; a result serves the case only when this
+        is the number of rows its file holds.
+    failed : str or None
+        Why the tap stopped (set by :func:`feed` when :meth:`add` raised), else None.
+    """
+
+    rows: int
+    failed: str | None
 
     def begin(self, case: str, names: Sequence[str]) -> None:
         """Start ``case``, whose columns (after ``time``) are ``names``."""
