@@ -127,3 +127,48 @@ def test_without_figure_workers_the_run_s_process_draws_the_same_figures(tmp_pat
     assert [p.name for p in res.figures] == [p.name for p in with_workers.figures]
     for a, b in zip(with_workers.figures, res.figures, strict=True):
         assert a.read_bytes() == b.read_bytes(), a.name
+
+
+class _BlasFamily:
+    """One job that writes the BLAS thread counts its process sees."""
+
+    def case_jobs(self, run, case: str, out: Path) -> list[FigureJob]:
+        def draw() -> Path:
+            path = out / f"{case}.txt"
+            path.write_text(" ".join(str(n) for n in _blas_threads().values()))
+            return path
+
+        return [FigureJob(f"{case}.txt", draw)]
+
+    def rest_jobs(self, run, metrics, out: Path) -> list[FigureJob]:
+        return []
+
+
+def _blas_threads() -> dict[str, int]:
+    """Each loaded BLAS library's thread count (some, such as SCS's own OpenBLAS, are built with one)."""
+    from threadpoolctl import threadpool_info
+
+    return {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+
+def test_blas_leaves_the_workers_their_cores_while_they_live(tmp_path: Path) -> None:
+    import numpy  # noqa: F401  # its OpenBLAS
+    from threadpoolctl import threadpool_limits
+
+    cores = len(os.sched_getaffinity(0))
+    with threadpool_limits(limits=cores + 1, user_api="blas"):  # more than the machine has
+        before = _blas_threads()
+        assert cores + 1 in before.values()
+        folder, staging = _folder(tmp_path)
+        pool = figure_pool.start(_BlasFamily(), folder, staging)
+        assert pool is not None
+        try:
+            during = _blas_threads()  # the run's process, beside the two workers
+            assert figure_pool.run_blas_threads() == max(1, cores - 2)
+            assert max(during.values()) == figure_pool.run_blas_threads()
+            pool.case_done("a")
+            (path,) = pool.finish("m")
+        finally:
+            pool.close()
+        assert set(map(int, path.read_text().split())) == {1}  # in the worker that drew the job
+        assert _blas_threads() == before  # restored when the workers are gone

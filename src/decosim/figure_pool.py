@@ -23,6 +23,12 @@ or failed run kills them (:meth:`FigurePool.close`), and a worker whose run's
 process is gone stops at its next message or result. Workers ignore SIGINT and
 SIGTERM: the run's process decides. Where ``os.fork`` does not exist the run
 draws its figures itself (:func:`start` returns None).
+
+While the workers live, BLAS (OpenBLAS, through ``threadpoolctl``) runs on one
+thread in each worker and on the cores the two workers leave in the run's process
+(:func:`run_blas_threads`, at least one): matplotlib's transforms multiply long
+point arrays through numpy, and OpenBLAS's idle threads spin after each call on
+the cores the other processes draw and step on.
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FigurePool", "start"]
+__all__ = ["FigurePool", "run_blas_threads", "start"]
 
 
 def start(family: Any, folder: Path, staging: Path) -> FigurePool | None:
@@ -90,6 +96,19 @@ def _frozen() -> Iterator[None]:
             gc.unfreeze()
 
 
+def run_blas_threads() -> int:
+    """BLAS threads of the run's process while its two figure workers live: the cores they leave."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return max(1, cores - 2)
+
+
+def _blas_threads(n: int) -> Any:
+    """BLAS on ``n`` threads in this process: the limiter (``restore_original_limits()`` undoes it)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=n, user_api="blas")
+
+
 def _imports() -> None:
     """What drawing needs (about half a second): imported before the first case's figures."""
     import matplotlib
@@ -118,6 +137,7 @@ class FigurePool:
         self._cases: list[str] = []
         to_worker_r, self._to_worker = mpc.Pipe(duplex=False)
         self._results: list[Any] = []
+        self._blas: Any = _blas_threads(run_blas_threads())
         ends = [mpc.Pipe(duplex=False) for _ in range(2)]
         sys.stdout.flush()
         sys.stderr.flush()
@@ -200,6 +220,9 @@ class FigurePool:
                     os.kill(pid, signal.SIGKILL)
                     os.waitpid(pid, 0)
         self.pids = []
+        if self._blas is not None:
+            self._blas.restore_original_limits()
+            self._blas = None
 
 
 class _Worker:
@@ -219,6 +242,7 @@ class _Worker:
         try:
             for s in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(s, signal.SIG_IGN)
+            _blas_threads(1)  # (the second worker, forked from this one, inherits it)
             _imports()  # while the first case runs
             while True:
                 if self.inbox is not None and ((not self.complete and not self._left()) or self.inbox.poll()):
