@@ -163,9 +163,7 @@ def test_blas_leaves_the_workers_their_cores_while_they_live(tmp_path: Path) -> 
         pool = figure_pool.start(_BlasFamily(), folder, staging)
         assert pool is not None
         try:
-            during = _blas_threads()  # the run's process, beside the two workers
-            assert figure_pool.run_blas_threads() == max(1, cores - 2)
-            assert max(during.values()) == figure_pool.run_blas_threads()
+            assert max(_blas_threads().values()) == max(1, cores - 2)  # the cores the workers leave
             pool.case_done("a")
             (path,) = pool.finish("m")
         finally:

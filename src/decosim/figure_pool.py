@@ -26,7 +26,7 @@ draws its figures itself (:func:`start` returns None).
 
 While the workers live, BLAS (OpenBLAS, through ``threadpoolctl``) runs on one
 thread in each worker and on the cores the two workers leave in the run's process
-(:func:`run_blas_threads`, at least one): matplotlib's transforms multiply long
+(at least one): matplotlib's transforms multiply long
 point arrays through numpy, and OpenBLAS's idle threads spin after each call on
 the cores the other processes draw and step on.
 """
@@ -45,7 +45,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FigurePool", "run_blas_threads", "start"]
+__all__ = ["FigurePool", "start"]
 
 
 def start(family: Any, folder: Path, staging: Path) -> FigurePool | None:
@@ -96,7 +96,7 @@ def _frozen() -> Iterator[None]:
             gc.unfreeze()
 
 
-def run_blas_threads() -> int:
+def _run_blas_threads() -> int:
     """BLAS threads of the run's process while its two figure workers live: the cores they leave."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     return max(1, cores - 2)
@@ -137,7 +137,7 @@ class FigurePool:
         self._cases: list[str] = []
         to_worker_r, self._to_worker = mpc.Pipe(duplex=False)
         self._results: list[Any] = []
-        self._blas: Any = _blas_threads(run_blas_threads())
+        self._blas: Any = _blas_threads(_run_blas_threads())
         ends = [mpc.Pipe(duplex=False) for _ in range(2)]
         sys.stdout.flush()
         sys.stderr.flush()
