@@ -7,7 +7,9 @@ with ``--no-figures``, each into a new folder, and times each from spawn to exit
 (``os.wait4``). The table gives the median and the range of each and of the
 paired ratios with/without; the performance target is a median ratio <= 1.3x.
 
-One untimed run of each first compiles the bytecode, builds the FMUs and the
+One untimed run of each first compiles the bytecode (into a temporary
+``PYTHONPYCACHEPREFIX``, ``PYTHONDONTWRITEBYTECODE`` unset: every run then starts
+from cached bytecode, as an installed package does), builds the FMUs and the
 native kernel and solves the designs (cached: a timed run computes none, its log
 says ``design cached``).
 
@@ -60,7 +62,9 @@ def main() -> int:
     if args.pairs < 1:
         ap.error("--pairs must be at least 1")
     env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # bytecode cached, as in an installed package
     with tempfile.TemporaryDirectory(prefix="decosim-bench-figures-") as tmp:
+        env["PYTHONPYCACHEPREFIX"] = str(Path(tmp) / "pycache")  # written by the warm-up runs
         n = 0
 
         def cmd(figures: bool) -> list[str]:
