@@ -39,11 +39,11 @@ def timed(cmd: list[str], env: dict[str, str], cached: bool = True) -> tuple[flo
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=log)
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
-        proc.returncode = os.waitstatus_to_exitcode(status)
+        code = os.waitstatus_to_exitcode(status)
         log.seek(0)
         err = log.read().decode(errors="replace")
-    if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{err}")
+    if code != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({code}):\n{err}")
     if cached and "design cached" not in err:
         raise SystemExit(f"{' '.join(cmd)} computed a design (no 'design cached' in its log):\n{err}")
     return wall, usage.ru_utime + usage.ru_stime

@@ -25,10 +25,10 @@ SIGTERM: the run's process decides. Where ``os.fork`` does not exist the run
 draws its figures itself (:func:`start` returns None).
 
 While the workers live, BLAS (OpenBLAS, through ``threadpoolctl``) runs on one
-thread in each worker and on the cores the two workers leave in the run's process
-(at least one): matplotlib's transforms multiply long
-point arrays through numpy, and OpenBLAS's idle threads spin after each call on
-the cores the other processes draw and step on.
+thread in each worker and on the cores the two workers leave (at least one) in the
+run's process: matplotlib's transforms multiply long point arrays through numpy,
+and OpenBLAS's idle threads spin after each call on the cores the other processes
+draw and step on.
 """
 
 from __future__ import annotations
